@@ -1,0 +1,4 @@
+name: acrobot
+id: Acrobot-v1
+vectorization: sync
+solved: -100

@@ -1,0 +1,4 @@
+name: lunarlander
+id: LunarLander-v3
+vectorization: sync
+solved: 200

@@ -1,0 +1,4 @@
+name: pendulum
+id: Pendulum-v1
+vectorization: sync
+solved: -200

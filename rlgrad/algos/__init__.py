@@ -1,0 +1,24 @@
+"""Algorithms differ only in how they collect (whole episodes vs n steps) and which returns they use.
+
+Each exposes ``collect() -> batch`` (no gradients) and ``losses(batch) -> dict of named terms``;
+the trainer owns the rest (optimizer step, logging, evaluation, checkpoints).
+"""
+
+from __future__ import annotations
+
+from rlgrad.algos.actor_critic import ActorCritic
+from rlgrad.algos.reinforce import Reinforce
+from rlgrad.config import ActorCriticConfig, ReinforceConfig
+from rlgrad.errors import ConfigError
+
+
+def make_algorithm(cfg, policy, collector):
+    if isinstance(cfg, ReinforceConfig):
+        if policy.has_critic:
+            raise ConfigError("algo=reinforce trains a policy-only network: use model=mlp (or model.critic=false)")
+        return Reinforce(cfg, policy, collector)
+    if isinstance(cfg, ActorCriticConfig):
+        if not policy.has_critic:
+            raise ConfigError(f"algo={cfg.name} needs a critic: use model=actor_critic (or model.critic=true)")
+        return ActorCritic(cfg, policy, collector)
+    raise ConfigError(f"unknown algorithm config {type(cfg).__name__}")

@@ -1,0 +1,30 @@
+"""REINFORCE: Monte Carlo policy gradient over whole episodes, ``-sum_t G_t * log pi(a_t|s_t)``."""
+
+from __future__ import annotations
+
+import torch
+
+from rlgrad import losses, returns
+from rlgrad.config import ReinforceConfig
+from rlgrad.rollout import Collector, EpisodeBatch
+
+
+class Reinforce:
+    def __init__(self, cfg: ReinforceConfig, policy, collector: Collector):
+        self.cfg = cfg
+        self.policy = policy
+        self.collector = collector
+
+    def collect(self) -> EpisodeBatch:
+        return self.collector.collect_episodes(self.cfg.episodes_per_update)
+
+    def episode_returns(self, batch: EpisodeBatch) -> torch.Tensor:
+        """The update's G_t, episode after episode, in the configured mode."""
+        fn = returns.book_returns if self.cfg.returns == "book" else returns.reward_to_go
+        g = torch.cat([fn(r, self.cfg.gamma) for r in batch.rewards])
+        return returns.standardize(g) if self.cfg.normalize_returns else g
+
+    def losses(self, batch: EpisodeBatch) -> dict[str, torch.Tensor]:
+        dist, _ = self.policy(torch.cat(batch.obs))
+        log_probs = dist.log_prob(torch.cat(batch.actions))
+        return losses.reinforce_loss(log_probs, self.episode_returns(batch), len(batch.rewards))

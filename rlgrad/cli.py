@@ -1,0 +1,148 @@
+"""The ``rlgrad`` command: ``train | eval | report | export``, all in Hydra's ``key=value`` style.
+
+``train`` is a thin wrapper over ``@hydra.main`` (so ``-m``, ``--cfg job``, ``--help`` and every
+override work); the others parse ``key=value`` arguments themselves. A user mistake ends in one
+line on stderr and exit code 2; ``--debug`` (or ``HYDRA_FULL_ERROR=1``) shows the traceback.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import warnings
+from pathlib import Path
+
+from rlgrad.errors import UserError
+
+CONFIG_DIR = Path(__file__).resolve().parent.parent / "configs"
+EXIT_USER_ERROR = 2
+
+USAGE = """usage: rlgrad COMMAND [key=value ...]
+
+commands:
+  train [OVERRIDES]          train a policy (Hydra overrides, -m for sweeps, --help for config groups)
+  eval RUN_DIR [key=value]   evaluate a trained policy: episodes=N deterministic=true|false video=true
+  report PATH... [key=value] compare runs and sweeps: table (stdout, report.md, report.csv) and plots
+  export RUN_DIR [key=value] write a self-contained policy: format=torchscript|onnx
+
+examples:
+  rlgrad train algo=a2c env=cartpole stop_return=solved
+  rlgrad train -m algo=a2c,nstep seed=0,1,2
+  rlgrad eval outputs/a2c-cartpole/2026-01-01_12-00-00-000000 episodes=10
+  rlgrad report outputs/multirun/2026-01-01_12-00-00-000000
+
+--debug shows the full traceback of an error.
+"""
+
+COMMANDS = {
+    "train": "rlgrad.cli:train_command",
+}
+
+
+def fail(message: str, code: int = EXIT_USER_ERROR) -> None:
+    print(f"rlgrad: error: {message}", file=sys.stderr)
+    sys.exit(code)
+
+
+def _hydra_message(exc: BaseException) -> str:
+    """One line for Hydra's and OmegaConf's composition errors."""
+    from hydra.errors import MissingConfigException, OverrideParseException
+
+    if isinstance(exc, MissingConfigException) and exc.options:
+        missing = exc.missing_cfg_file or ""
+        group, _, choice = missing.rpartition("/")
+        return f"unknown {group or 'config'} '{choice}': choose one of {', '.join(sorted(exc.options))}"
+    if isinstance(exc, OverrideParseException):
+        return f"cannot parse override '{exc.override}': write key=value, for example algo.lr=3e-4"
+    lines = [line.strip() for line in str(exc).splitlines() if line.strip()]
+    message = lines[0] if lines else type(exc).__name__
+    if exc.__cause__ is not None and str(exc.__cause__).strip():
+        cause = str(exc.__cause__).strip().splitlines()[0]
+        if cause not in message:
+            message = f"{message} ({cause})"
+    return message
+
+
+def train_command(args: list[str], debug: bool) -> None:
+    import hydra
+    from hydra.errors import HydraException
+    from omegaconf.errors import OmegaConfBaseException
+
+    from rlgrad.errors import TrainingDiverged
+    from rlgrad.train import RunInterrupted, hydra_task
+
+    # Hydra would print errors itself and exit 1; with this set it raises them to us instead.
+    os.environ["HYDRA_FULL_ERROR"] = "1"
+    entry = hydra.main(version_base="1.3", config_path=str(CONFIG_DIR), config_name="train")(hydra_task)
+    sys.argv = ["rlgrad train", *args]
+    try:
+        entry()
+    except RunInterrupted as exc:
+        print(f"rlgrad: {exc}; checkpoint and summary saved", file=sys.stderr)
+        sys.exit(exc.exit_code)
+    except (UserError, HydraException, OmegaConfBaseException) as exc:
+        if debug:
+            raise
+        fail(str(exc) if isinstance(exc, UserError) else _hydra_message(exc))
+    except TrainingDiverged as exc:
+        if debug:
+            raise
+        fail(f"training failed: {exc}", code=1)
+
+
+def main(argv: list[str] | None = None) -> None:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    debug = "--debug" in argv or os.environ.get("HYDRA_FULL_ERROR") == "1"
+    argv = [a for a in argv if a != "--debug"]
+    if not argv or argv[0] in ("-h", "--help", "help"):
+        print(USAGE, end="")
+        return
+    command, rest = argv[0], argv[1:]
+    if command not in COMMANDS:
+        fail(f"unknown command '{command}': choose one of {', '.join(COMMANDS)} (rlgrad --help)")
+    module_name, _, function_name = COMMANDS[command].partition(":")
+    import importlib
+
+    warnings.filterwarnings("ignore", message=".*pkg_resources.*")
+    function = getattr(importlib.import_module(module_name), function_name)
+    try:
+        function(rest, debug)
+    except UserError as exc:
+        if debug:
+            raise
+        fail(str(exc))
+    except KeyboardInterrupt:
+        print("rlgrad: interrupted", file=sys.stderr)
+        sys.exit(130)
+
+
+def parse_key_values(args: list[str], allowed: dict[str, type], positional: int = 0) -> tuple[list[str], dict]:
+    """``key=value`` arguments of the non-Hydra subcommands, typed by ``allowed``.
+
+    The first ``positional`` arguments without ``=`` are returned apart (run directories, paths);
+    ``positional=-1`` takes any number.
+    """
+    paths: list[str] = []
+    values: dict = {}
+    for arg in args:
+        if arg.startswith("-"):
+            fail(f"unknown flag '{arg}': rlgrad takes key=value arguments, for example episodes=10")
+        if "=" not in arg:
+            if positional == -1 or len(paths) < positional:
+                paths.append(arg)
+                continue
+            fail(f"unexpected argument '{arg}': give key=value ({', '.join(allowed)})")
+        key, _, raw = arg.partition("=")
+        if key not in allowed:
+            fail(f"unknown key '{key}': choose from {', '.join(allowed)}")
+        kind = allowed[key]
+        try:
+            if kind is bool:
+                if raw.lower() not in ("true", "false"):
+                    raise ValueError
+                values[key] = raw.lower() == "true"
+            else:
+                values[key] = kind(raw)
+        except ValueError:
+            fail(f"{key}={raw!r} is not a valid {kind.__name__}")
+    return paths, values

@@ -1,0 +1,79 @@
+"""Environment construction: gymnasium ids checked up front, vector envs built one way everywhere.
+
+Importing this package registers the built-in envs (``rlgrad/Gridworld-v0``) with gymnasium.
+"""
+
+from __future__ import annotations
+
+import difflib
+
+import gymnasium as gym
+
+from rlgrad.config import EnvConfig
+from rlgrad.errors import ConfigError
+
+GRIDWORLD_ID = "rlgrad/Gridworld-v0"
+
+if GRIDWORLD_ID not in gym.registry:
+    gym.register(
+        id=GRIDWORLD_ID,
+        entry_point="rlgrad.envs.gridworld:GridworldEnv",
+        max_episode_steps=50,
+    )
+
+_VECTORIZATION_MODES = {"sync": "sync", "async": "async", "vector": "vector_entry_point"}
+
+
+def check_env_id(env_id: str) -> gym.envs.registration.EnvSpec:
+    """The spec of a registered id, or a ConfigError suggesting the closest registered names."""
+    try:
+        return gym.spec(env_id)
+    except gym.error.Error:
+        close = difflib.get_close_matches(env_id, list(gym.registry), n=3, cutoff=0.5)
+        hint = f"did you mean {', '.join(close)}?" if close else "see gymnasium.pprint_registry() for the ids"
+        raise ConfigError(f"unknown env.id '{env_id}': {hint}") from None
+
+
+def make_kwargs(cfg: EnvConfig) -> dict:
+    kwargs = dict(cfg.kwargs)
+    if cfg.max_episode_steps is not None:
+        kwargs["max_episode_steps"] = cfg.max_episode_steps
+    return kwargs
+
+
+def make_vec_env(cfg: EnvConfig, num_envs: int, render_mode: str | None = None) -> gym.vector.VectorEnv:
+    """``num_envs`` copies of ``cfg.id`` behind gymnasium's vector API, in next-step autoreset mode.
+
+    ``vectorization=vector`` uses the env's own numpy-vectorized implementation (CartPole ships
+    one) and fails clearly for envs that have none.
+    """
+    spec = check_env_id(cfg.id)
+    mode = cfg.vectorization
+    if mode == "vector" and spec.vector_entry_point is None:
+        raise ConfigError(
+            f"env.vectorization=vector but '{cfg.id}' has no numpy-vectorized implementation: "
+            "use env.vectorization=sync or async"
+        )
+    kwargs = make_kwargs(cfg)
+    if render_mode is not None:
+        kwargs["render_mode"] = render_mode
+    try:
+        envs = gym.make_vec(cfg.id, num_envs=num_envs, vectorization_mode=_VECTORIZATION_MODES[mode], **kwargs)
+    except TypeError as exc:
+        raise ConfigError(f"env '{cfg.id}' rejected its arguments (env.kwargs={kwargs}): {exc}") from None
+    except gym.error.DependencyNotInstalled as exc:
+        raise ConfigError(f"env '{cfg.id}' needs a package that is not installed: {exc}") from None
+    autoreset = envs.metadata.get("autoreset_mode")
+    if autoreset is not None and getattr(autoreset, "value", autoreset) != "NextStep":
+        envs.close()
+        raise ConfigError(f"env '{cfg.id}' uses autoreset mode {autoreset}; rlgrad needs next-step autoreset")
+    return envs
+
+
+def make_env(cfg: EnvConfig, render_mode: str | None = None) -> gym.Env:
+    """One (non-vector) env, for rendering videos."""
+    check_env_id(cfg.id)
+    kwargs = make_kwargs(cfg)
+    if render_mode is not None:
+        kwargs["render_mode"] = render_mode
+    return gym.make(cfg.id, **kwargs)

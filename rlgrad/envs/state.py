@@ -1,0 +1,100 @@
+"""Saving and restoring the inner state of vector envs, for exact resume.
+
+Supported: gymnasium's numpy-vectorized CartPole, and sync vector envs whose copies are classic
+control envs or rlgrad's Gridworld (their physical state, step counters and ``np_random``
+generators). Anything else returns ``None`` and a resumed run restarts its episodes.
+Every value is a tensor, number, string, list or dict, so checkpoints stay loadable with
+``torch.load(weights_only=True)``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+from gymnasium.vector import SyncVectorEnv
+
+# Attributes of the unwrapped env that make up its dynamic state.
+_ENV_ATTRS = ("state", "steps_beyond_terminated", "last_u", "steps", "prev_done", "positions")
+
+
+def _encode(value):
+    if isinstance(value, np.ndarray):
+        return {"__ndarray__": torch.from_numpy(value.copy()), "dtype": str(value.dtype)}
+    if isinstance(value, (np.floating, np.integer, np.bool_)):
+        return value.item()
+    if isinstance(value, dict):
+        return {"__dict__": [[_encode(k), _encode(v)] for k, v in value.items()]}
+    if isinstance(value, (list, tuple)):
+        return {"__tuple__" if isinstance(value, tuple) else "__list__": [_encode(v) for v in value]}
+    return value
+
+
+def _decode(value):
+    if isinstance(value, dict):
+        if "__ndarray__" in value:
+            return value["__ndarray__"].numpy().astype(value["dtype"])
+        if "__dict__" in value:
+            return {_decode(k): _decode(v) for k, v in value["__dict__"]}
+        if "__tuple__" in value:
+            return tuple(_decode(v) for v in value["__tuple__"])
+        if "__list__" in value:
+            return [_decode(v) for v in value["__list__"]]
+    return value
+
+
+def _supported(env) -> bool:
+    module = type(env).__module__
+    return module.startswith("gymnasium.envs.classic_control") or module.startswith("rlgrad.envs")
+
+
+def _single_state(env) -> dict:
+    inner = env.unwrapped
+    state = {"attrs": {k: _encode(getattr(inner, k)) for k in _ENV_ATTRS if hasattr(inner, k)},
+             "np_random": inner.np_random.bit_generator.state}
+    wrapper, elapsed = env, None
+    while hasattr(wrapper, "env"):
+        if hasattr(wrapper, "_elapsed_steps"):
+            elapsed = wrapper._elapsed_steps
+        wrapper = wrapper.env
+    state["elapsed_steps"] = elapsed
+    return state
+
+
+def _set_single_state(env, state: dict) -> None:
+    inner = env.unwrapped
+    for key, value in state["attrs"].items():
+        setattr(inner, key, _decode(value))
+    inner.np_random.bit_generator.state = state["np_random"]
+    wrapper = env
+    while hasattr(wrapper, "env"):
+        if hasattr(wrapper, "_elapsed_steps"):
+            wrapper._elapsed_steps = state["elapsed_steps"]
+        if hasattr(wrapper, "_has_reset"):
+            wrapper._has_reset = True
+        wrapper = wrapper.env
+
+
+def get_env_state(envs) -> dict | None:
+    if isinstance(envs, SyncVectorEnv):
+        if not all(_supported(e.unwrapped) for e in envs.envs):
+            return None
+        return {"kind": "sync", "envs": [_single_state(e) for e in envs.envs],
+                "autoreset": _encode(envs._autoreset_envs)}
+    if _supported(envs.unwrapped) and hasattr(envs.unwrapped, "np_random"):
+        return {"kind": "vector", "env": _single_state(envs)}
+    return None
+
+
+def set_env_state(envs, state: dict | None) -> bool:
+    """Restore a state from :func:`get_env_state`; False when there is none for this env."""
+    if state is None:
+        return False
+    if state["kind"] == "sync" and isinstance(envs, SyncVectorEnv) and len(state["envs"]) == envs.num_envs:
+        for env, env_state in zip(envs.envs, state["envs"]):
+            _set_single_state(env, env_state)
+        envs._autoreset_envs = _decode(state["autoreset"])
+        return True
+    if state["kind"] == "vector" and not isinstance(envs, SyncVectorEnv):
+        _set_single_state(envs, state["env"])
+        return True
+    return False

@@ -1,0 +1,72 @@
+"""Policy evaluation on a separate vector env: every env plays one episode per round, batched.
+
+Each evaluation reseeds its envs from the run's seed and the evaluation's index, so the result
+depends only on the policy and that index (which also makes resumed runs evaluate identically).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from rlgrad.config import EnvConfig
+from rlgrad.envs import make_vec_env
+
+EVAL_SEED_OFFSET = 1_000_003  # keeps evaluation episodes apart from the training envs' seeds
+MAX_EVAL_ENVS = 64
+
+
+@dataclass
+class EvalResult:
+    returns: list[float]
+    lengths: list[int]
+
+    @property
+    def mean(self) -> float:
+        return float(np.mean(self.returns))
+
+    @property
+    def std(self) -> float:
+        return float(np.std(self.returns))
+
+
+class Evaluator:
+    def __init__(self, env_cfg: EnvConfig, episodes: int, seed: int, device: torch.device):
+        self.episodes = episodes
+        self.num_envs = min(episodes, MAX_EVAL_ENVS)
+        self.envs = make_vec_env(env_cfg, self.num_envs)
+        self.base_seed = seed + EVAL_SEED_OFFSET
+        self.device = device
+        self.discrete = hasattr(self.envs.single_action_space, "n")
+        space = self.envs.single_action_space
+        self.low = None if self.discrete else torch.as_tensor(space.low)
+        self.high = None if self.discrete else torch.as_tensor(space.high)
+
+    def evaluate(self, policy, deterministic: bool, index: int) -> EvalResult:
+        returns: list[float] = []
+        lengths: list[int] = []
+        seed = self.base_seed + 7919 * index
+        while len(returns) < self.episodes:
+            obs, _ = self.envs.reset(seed=seed if not returns else None)
+            active = np.ones(self.num_envs, dtype=bool)
+            ep_return = np.zeros(self.num_envs)
+            ep_length = np.zeros(self.num_envs, dtype=np.int64)
+            with torch.inference_mode():
+                while active.any():
+                    actions = policy.act(torch.as_tensor(obs, dtype=torch.float32, device=self.device), deterministic)
+                    actions = actions.cpu()
+                    if not self.discrete:
+                        actions = torch.clamp(actions, self.low, self.high)
+                    obs, reward, terminated, truncated, _ = self.envs.step(actions.numpy())
+                    ep_return += reward * active
+                    ep_length += active
+                    active &= ~(terminated | truncated)
+            take = min(self.num_envs, self.episodes - len(returns))
+            returns.extend(ep_return[:take].tolist())
+            lengths.extend(ep_length[:take].tolist())
+        return EvalResult(returns, lengths)
+
+    def close(self) -> None:
+        self.envs.close()

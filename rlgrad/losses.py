@@ -1,0 +1,70 @@
+"""Loss terms as pure functions: tensors in, a dict of named scalar terms out.
+
+Every dict holds ``loss`` (what is minimized) plus the terms it is made of; the trainer logs each
+under ``losses/<name>``. ``mask`` marks the samples that are real transitions (gymnasium's
+next-step autoreset inserts one reset step per finished episode, which must not be learned from).
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import Tensor
+
+
+def masked_mean(x: Tensor, mask: Tensor | None) -> Tensor:
+    if mask is None:
+        return x.mean()
+    mask = mask.to(x.dtype)
+    return (x * mask).sum() / mask.sum().clamp_min(1.0)
+
+
+def reinforce_loss(log_probs: Tensor, returns: Tensor, num_episodes: int) -> dict[str, Tensor]:
+    """``-sum_t G_t * log pi(a_t|s_t)`` summed over each episode, averaged over episodes.
+
+    >>> reinforce_loss(torch.log(torch.tensor([0.5, 0.25])), torch.tensor([2.0, 1.0]), 1)["loss"]
+    tensor(2.7726)
+    """
+    policy_loss = -(returns.detach() * log_probs).sum() / max(num_episodes, 1)
+    return {"loss": policy_loss, "policy_loss": policy_loss.detach()}
+
+
+def actor_critic_loss(
+    log_probs: Tensor,
+    entropy: Tensor,
+    values: Tensor,
+    returns: Tensor,
+    advantages: Tensor,
+    value_coef: float,
+    entropy_coef: float,
+    mask: Tensor | None = None,
+) -> dict[str, Tensor]:
+    """A2C: actor ``-log pi(a|s) * A`` (A detached), critic ``(G - V(s))^2``, entropy bonus.
+
+    ``loss = policy_loss + value_coef * value_loss - entropy_coef * entropy``.
+    """
+    policy_loss = masked_mean(-log_probs * advantages.detach(), mask)
+    value_loss = masked_mean((returns.detach() - values) ** 2, mask)
+    mean_entropy = masked_mean(entropy, mask)
+    loss = policy_loss + value_coef * value_loss - entropy_coef * mean_entropy
+    return {
+        "loss": loss,
+        "policy_loss": policy_loss.detach(),
+        "value_loss": value_loss.detach(),
+        "entropy": mean_entropy.detach(),
+        "explained_variance": explained_variance(values.detach(), returns.detach(), mask),
+    }
+
+
+def explained_variance(values: Tensor, returns: Tensor, mask: Tensor | None = None) -> Tensor:
+    """``1 - Var[G - V] / Var[G]``: 1 is a perfect critic, 0 no better than a constant.
+
+    >>> explained_variance(torch.tensor([1.0, 2.0, 3.0]), torch.tensor([1.0, 2.0, 3.0]))
+    tensor(1.)
+    """
+    if mask is not None:
+        keep = mask.bool()
+        values, returns = values[keep], returns[keep]
+    var_returns = returns.var(unbiased=False) if returns.numel() > 1 else returns.new_zeros(())
+    if var_returns <= 0:
+        return returns.new_tensor(float("nan"))
+    return 1.0 - (returns - values).var(unbiased=False) / var_returns

@@ -1,0 +1,105 @@
+"""Policy networks: an MLP trunk, an actor head (a distribution) and, optionally, a critic head V(s).
+
+One class covers the three shapes the configs name:
+
+- ``model=mlp`` (``critic=false``): policy only, the book's REINFORCE network.
+- ``model=actor_critic`` (``shared=true``): one trunk, two heads; ``detach_critic`` stops the
+  critic's gradient at the trunk (the book's dotted line).
+- ``model=actor_critic model.shared=false``: separate actor and critic networks.
+
+The interface follows Stable-Baselines3: ``forward(obs) -> (distribution, value)``,
+``act(obs, deterministic)`` and ``predict_values(obs)``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import gymnasium as gym
+import torch
+from torch import Tensor, nn
+
+from rlgrad.config import ModelConfig
+from rlgrad.distributions import CategoricalHead, GaussianHead, check_observation_space, make_action_head
+
+ACTIVATIONS = {
+    "tanh": nn.Tanh,
+    "relu": nn.ReLU,
+    "leaky_relu": nn.LeakyReLU,
+    "elu": nn.ELU,
+    "gelu": nn.GELU,
+}
+
+
+def mlp(in_dim: int, widths: list[int], activation: str) -> nn.Sequential:
+    layers: list[nn.Module] = []
+    for width in widths:
+        layers += [nn.Linear(in_dim, width), ACTIVATIONS[activation]()]
+        in_dim = width
+    return nn.Sequential(*layers)
+
+
+class PolicyNetwork(nn.Module):
+    def __init__(self, observation_space: gym.Space, action_space: gym.Space, cfg: ModelConfig):
+        super().__init__()
+        obs_dim = check_observation_space(observation_space)
+        self.has_critic = cfg.critic
+        self.shared = cfg.shared or not cfg.critic
+        self.detach_critic = cfg.detach_critic
+        self.squash_value = cfg.critic_activation == "tanh"
+        self.discrete = isinstance(action_space, gym.spaces.Discrete)
+
+        self.trunk = mlp(obs_dim, list(cfg.hidden), cfg.activation)
+        features = cfg.hidden[-1]
+        self.actor = make_action_head(action_space, features, cfg.log_std_init)
+        if self.has_critic:
+            if self.shared:
+                self.critic_trunk = None
+                critic_in = features
+            else:
+                self.critic_trunk = mlp(obs_dim, list(cfg.hidden), cfg.activation)
+                critic_in = features
+            critic_layers = mlp(critic_in, list(cfg.critic_hidden), cfg.activation)
+            last = cfg.critic_hidden[-1] if cfg.critic_hidden else critic_in
+            self.critic = nn.Sequential(*critic_layers, nn.Linear(last, 1))
+        if cfg.init == "orthogonal":
+            self._orthogonal_init()
+
+    def _orthogonal_init(self) -> None:
+        # CleanRL / SB3 defaults: sqrt(2) in the trunk, a near-uniform initial policy, unit critic.
+        for module in self.modules():
+            if isinstance(module, nn.Linear):
+                nn.init.orthogonal_(module.weight, gain=math.sqrt(2))
+                nn.init.zeros_(module.bias)
+        head = self.actor.logits if isinstance(self.actor, CategoricalHead) else self.actor.mean
+        nn.init.orthogonal_(head.weight, gain=0.01)
+        if self.has_critic:
+            nn.init.orthogonal_(self.critic[-1].weight, gain=1.0)
+
+    def _value(self, obs: Tensor, actor_features: Tensor) -> Tensor:
+        if self.critic_trunk is not None:
+            features = self.critic_trunk(obs)
+        else:
+            features = actor_features.detach() if self.detach_critic else actor_features
+        value = self.critic(features).squeeze(-1)
+        return torch.tanh(value) if self.squash_value else value
+
+    def forward(self, obs: Tensor):
+        """``(distribution, value)``; value is None for a policy-only network."""
+        features = self.trunk(obs)
+        dist = self.actor(features)
+        value = self._value(obs, features) if self.has_critic else None
+        return dist, value
+
+    def act(self, obs: Tensor, deterministic: bool = False) -> Tensor:
+        dist = self.actor(self.trunk(obs))
+        return dist.mode() if deterministic else dist.sample()
+
+    def predict_values(self, obs: Tensor) -> Tensor:
+        if not self.has_critic:
+            raise RuntimeError("this policy has no critic (model.critic=false)")
+        return self._value(obs, self.trunk(obs) if self.critic_trunk is None else None)
+
+
+def is_gaussian(policy: PolicyNetwork) -> bool:
+    return isinstance(policy.actor, GaussianHead)

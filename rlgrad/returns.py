@@ -1,0 +1,94 @@
+"""Returns and advantages as pure functions of tensors: no env, no model, no state.
+
+Conventions for rollouts of shape ``[T, N]`` (T steps of N envs):
+
+- ``terminated[t]``: the episode truly ended after step t, so the next state's value is 0.
+- ``done[t]``: the episode ended for any reason (terminated or truncated by a time limit); it stops
+  the recursion, so nothing is learned across an episode boundary.
+- ``next_values[t]``: V of the state reached by step t. For a truncated step this must be the value
+  of the real final observation (not of the reset observation), so time limits bootstrap.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import Tensor
+
+
+def reward_to_go(rewards: Tensor, gamma: float) -> Tensor:
+    """Monte Carlo return of one episode, ``G_t = sum_k gamma^k r_{t+k}``.
+
+    >>> reward_to_go(torch.tensor([1.0, 1.0, 1.0]), 0.9)
+    tensor([2.7100, 1.9000, 1.0000])
+    """
+    if rewards.dim() != 1:
+        raise ValueError(f"reward_to_go takes one episode, a 1-D tensor; got shape {tuple(rewards.shape)}")
+    returns = torch.empty_like(rewards)
+    running = torch.zeros((), dtype=rewards.dtype)
+    for t in range(rewards.shape[0] - 1, -1, -1):
+        running = rewards[t] + gamma * running
+        returns[t] = running
+    return returns
+
+
+def book_returns(rewards: Tensor, gamma: float) -> Tensor:
+    """The book's ``discount_rewards`` for REINFORCE, reproduced.
+
+    The book's CartPole listing feeds ``discount_rewards`` the flipped time-step counter
+    ``[T, T-1, ..., 1]``, which for +1-per-step rewards is the undiscounted reward-to-go, multiplies
+    it by ``gamma**t`` and divides by the maximum. We take the undiscounted reward-to-go of the real
+    rewards (identical on CartPole) so the mode works on any env; we divide by the largest absolute
+    value (identical when returns are positive) so negative rewards cannot flip the sign.
+
+    >>> book_returns(torch.tensor([1.0, 1.0, 1.0]), 0.9)
+    tensor([1.0000, 0.6000, 0.2700])
+    """
+    if rewards.dim() != 1:
+        raise ValueError(f"book_returns takes one episode, a 1-D tensor; got shape {tuple(rewards.shape)}")
+    undiscounted_to_go = torch.flip(torch.cumsum(torch.flip(rewards, (0,)), 0), (0,))
+    discount = gamma ** torch.arange(rewards.shape[0], dtype=rewards.dtype)
+    weighted = discount * undiscounted_to_go
+    scale = weighted.abs().max().clamp_min(1e-8)
+    return weighted / scale
+
+
+def standardize(x: Tensor, eps: float = 1e-8) -> Tensor:
+    """Zero mean, unit standard deviation (a single element is only centred)."""
+    if x.numel() < 2:
+        return x - x.mean()
+    return (x - x.mean()) / (x.std() + eps)
+
+
+def gae(
+    rewards: Tensor,
+    values: Tensor,
+    next_values: Tensor,
+    terminated: Tensor,
+    done: Tensor,
+    gamma: float,
+    gae_lambda: float,
+) -> tuple[Tensor, Tensor]:
+    """Generalized advantage estimation over a ``[T, N]`` rollout; returns ``(advantages, returns)``.
+
+    ``delta_t = r_t + gamma * (1 - terminated_t) * next_values_t - values_t`` and
+    ``A_t = delta_t + gamma * lambda * (1 - done_t) * A_{t+1}``; ``returns = A + values``.
+    ``gae_lambda=1`` gives n-step returns bootstrapped from the last next value (Monte Carlo when
+    the episode ends inside the rollout); ``gae_lambda=0`` gives one-step TD targets.
+
+    >>> adv, ret = gae(torch.tensor([[1.0], [1.0]]), torch.zeros(2, 1), torch.tensor([[0.0], [10.0]]),
+    ...                torch.zeros(2, 1), torch.zeros(2, 1), gamma=0.5, gae_lambda=1.0)
+    >>> ret.squeeze(1)
+    tensor([4., 6.])
+    """
+    shapes = {t.shape for t in (rewards, values, next_values, terminated, done)}
+    if len(shapes) != 1 or rewards.dim() != 2:
+        raise ValueError(f"gae takes [T, N] tensors of one shape; got {sorted(map(tuple, shapes))}")
+    not_terminated = 1.0 - terminated.to(rewards.dtype)
+    not_done = 1.0 - done.to(rewards.dtype)
+    deltas = rewards + gamma * not_terminated * next_values - values
+    advantages = torch.empty_like(rewards)
+    running = torch.zeros_like(rewards[0])
+    for t in range(rewards.shape[0] - 1, -1, -1):
+        running = deltas[t] + gamma * gae_lambda * not_done[t] * running
+        advantages[t] = running
+    return advantages, advantages + values

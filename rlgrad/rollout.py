@@ -1,0 +1,205 @@
+"""Rollout collection from a gymnasium vector env into preallocated ``[T, N]`` tensors.
+
+gymnasium 1.x vector envs autoreset on the *next* step: the step that ends an episode returns the
+real final observation, and the following step ignores the action, returns the reset observation
+with reward 0 and both flags false. So:
+
+- ``obs[t + 1]`` is always the observation step t reached, the final one when the episode ended
+  there: its value is exactly the bootstrap a truncation needs.
+- the step after an episode end is not a transition; ``valid[t]`` is false for it, it is masked out
+  of every loss, and it is not counted as an env step.
+
+Collection runs under ``torch.inference_mode`` with one batched forward per vector step; the
+gradient pass re-evaluates the stored observations in one batch at update time.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import gymnasium as gym
+import numpy as np
+import torch
+from torch import Tensor
+
+from rlgrad.policies import PolicyNetwork
+
+
+@dataclass
+class EpisodeStats:
+    """Episodes finished during one collection."""
+
+    returns: list[float] = field(default_factory=list)
+    lengths: list[int] = field(default_factory=list)
+
+
+@dataclass
+class Rollout:
+    obs: Tensor  # [T + 1, N, obs_dim]; obs[T] is the observation to bootstrap from
+    actions: Tensor  # [T, N] (discrete) or [T, N, act_dim]
+    rewards: Tensor  # [T, N]
+    terminated: Tensor  # [T, N] bool
+    done: Tensor  # [T, N] bool, terminated or truncated
+    valid: Tensor  # [T, N] bool, false on autoreset steps
+    steps: int  # real env transitions in this rollout
+    episodes: EpisodeStats
+
+
+@dataclass
+class EpisodeBatch:
+    """Whole episodes for Monte Carlo updates; entry i of each list is episode i."""
+
+    obs: list[Tensor] = field(default_factory=list)  # [L_i, obs_dim]
+    actions: list[Tensor] = field(default_factory=list)  # [L_i] or [L_i, act_dim]
+    rewards: list[Tensor] = field(default_factory=list)  # [L_i]
+    terminated: list[bool] = field(default_factory=list)  # false: cut by a time limit
+    steps: int = 0
+    episodes: EpisodeStats = field(default_factory=EpisodeStats)
+
+
+class Collector:
+    """Steps a vector env with a policy, remembering where each env is between collections."""
+
+    def __init__(self, envs: gym.vector.VectorEnv, policy: PolicyNetwork, seed: int, device: torch.device):
+        self.envs = envs
+        self.policy = policy
+        self.device = device
+        self.num_envs = envs.num_envs
+        self.discrete = isinstance(envs.single_action_space, gym.spaces.Discrete)
+        space = envs.single_action_space
+        self.action_low = None if self.discrete else torch.as_tensor(space.low, dtype=torch.float32)
+        self.action_high = None if self.discrete else torch.as_tensor(space.high, dtype=torch.float32)
+        obs, _ = envs.reset(seed=seed)
+        self.obs = self._to_tensor(obs)
+        self.fresh = True  # envs were just reset: episode-mode collection need not reset again
+        self.reset_pending = np.zeros(self.num_envs, dtype=bool)
+        self.episode_return = np.zeros(self.num_envs, dtype=np.float64)
+        self.episode_length = np.zeros(self.num_envs, dtype=np.int64)
+
+    def state_dict(self) -> dict:
+        return {
+            "obs": self.obs.cpu().clone(),
+            "reset_pending": torch.from_numpy(self.reset_pending.copy()),
+            "episode_return": torch.from_numpy(self.episode_return.copy()),
+            "episode_length": torch.from_numpy(self.episode_length.copy()),
+            "fresh": self.fresh,
+        }
+
+    def load_state_dict(self, state: dict, env_restored: bool) -> None:
+        """Continue mid-episode when the env state was restored; otherwise start new episodes."""
+        if env_restored:
+            self.obs = state["obs"].to(self.device)
+            self.reset_pending = state["reset_pending"].numpy().copy()
+            self.episode_return = state["episode_return"].numpy().copy()
+            self.episode_length = state["episode_length"].numpy().copy()
+            self.fresh = state["fresh"]
+        else:
+            obs, _ = self.envs.reset()
+            self.obs = self._to_tensor(obs)
+            self.reset_pending[:] = False
+            self.episode_return[:] = 0.0
+            self.episode_length[:] = 0
+            self.fresh = True
+
+    def _to_tensor(self, obs: np.ndarray) -> Tensor:
+        # A copy: some vector envs reuse their observation buffer between steps.
+        return torch.tensor(obs, dtype=torch.float32, device=self.device)
+
+    def env_actions(self, actions: Tensor) -> np.ndarray:
+        """Actions as the env takes them: Gaussian samples clipped to the bounds."""
+        actions = actions.cpu()
+        if self.discrete:
+            return actions.numpy()
+        return torch.clamp(actions, self.action_low, self.action_high).numpy()
+
+    def _env_step(self, actions: Tensor):
+        next_obs, reward, terminated, truncated, _ = self.envs.step(self.env_actions(actions))
+        self.obs = self._to_tensor(next_obs)
+        return reward, terminated, terminated | truncated
+
+    def collect(self, n_steps: int) -> Rollout:
+        """``n_steps`` vector steps into fresh ``[T, N]`` tensors (A2C / n-step)."""
+        T, N = n_steps, self.num_envs
+        obs = torch.empty((T + 1, N) + self.obs.shape[1:], dtype=torch.float32, device=self.device)
+        action_shape = (T, N) if self.discrete else (T, N) + self.envs.single_action_space.shape
+        actions = torch.empty(action_shape, dtype=torch.long if self.discrete else torch.float32, device=self.device)
+        rewards = np.empty((T, N), dtype=np.float32)
+        terminated = np.empty((T, N), dtype=bool)
+        done = np.empty((T, N), dtype=bool)
+        valid = np.empty((T, N), dtype=bool)
+        stats = EpisodeStats()
+        obs[0] = self.obs
+        with torch.inference_mode():
+            for t in range(T):
+                actions[t] = self.policy.act(obs[t])
+                rewards[t], terminated[t], done[t] = self._env_step(actions[t])
+                obs[t + 1] = self.obs
+                valid[t] = ~self.reset_pending
+                self._track_episodes(rewards[t], done[t], valid[t], stats)
+        return Rollout(
+            obs=obs,
+            actions=actions,
+            rewards=torch.from_numpy(rewards).to(self.device),
+            terminated=torch.from_numpy(terminated).to(self.device),
+            done=torch.from_numpy(done).to(self.device),
+            valid=torch.from_numpy(valid).to(self.device),
+            steps=int(valid.sum()),
+            episodes=stats,
+        )
+
+    def _track_episodes(self, reward: np.ndarray, done: np.ndarray, valid: np.ndarray, stats: EpisodeStats) -> None:
+        self.episode_return += reward * valid
+        self.episode_length += valid
+        finished = np.flatnonzero(done & valid)
+        if finished.size:
+            stats.returns.extend(self.episode_return[finished].tolist())
+            stats.lengths.extend(self.episode_length[finished].tolist())
+            self.episode_return[finished] = 0.0
+            self.episode_length[finished] = 0
+        self.reset_pending = done.copy()
+
+    def collect_episodes(self, min_episodes: int) -> EpisodeBatch:
+        """Whole episodes (REINFORCE), in rounds: every env plays one episode from a fresh reset.
+
+        Rounds run until at least ``min_episodes`` episodes are complete, so an update holds
+        ``min_episodes`` rounded up to a multiple of ``num_envs``.
+        """
+        batch = EpisodeBatch()
+        while len(batch.rewards) < min_episodes:
+            self._collect_round(batch)
+        return batch
+
+    def _collect_round(self, batch: EpisodeBatch) -> None:
+        if not self.fresh:
+            obs, _ = self.envs.reset()
+            self.obs = self._to_tensor(obs)
+        self.fresh = False
+        active = np.ones(self.num_envs, dtype=bool)
+        obs_steps, action_steps, reward_steps, active_steps = [], [], [], []
+        terminated_in_round = np.zeros(self.num_envs, dtype=bool)
+        with torch.inference_mode():
+            while active.any():
+                actions = self.policy.act(self.obs)
+                obs_steps.append(self.obs)
+                action_steps.append(actions)
+                active_steps.append(active.copy())
+                reward, terminated, done = self._env_step(actions)
+                reward_steps.append(reward)
+                terminated_in_round |= terminated & active
+                active &= ~done
+        obs_all = torch.stack(obs_steps)
+        actions_all = torch.stack(action_steps)
+        rewards_all = torch.as_tensor(np.stack(reward_steps), dtype=torch.float32, device=self.device)
+        lengths = np.stack(active_steps).sum(axis=0)
+        for i, length in enumerate(lengths.tolist()):
+            batch.obs.append(obs_all[:length, i])
+            batch.actions.append(actions_all[:length, i])
+            batch.rewards.append(rewards_all[:length, i])
+            batch.terminated.append(bool(terminated_in_round[i]))
+            batch.episodes.returns.append(float(rewards_all[:length, i].sum()))
+            batch.episodes.lengths.append(length)
+            batch.steps += length
+        # The envs are mid-episode now; episode-mode collection resets them before the next round.
+        self.reset_pending[:] = False
+        self.episode_return[:] = 0.0
+        self.episode_length[:] = 0

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import difflib
 from dataclasses import dataclass, field
-from typing import Any, Dict, List, Optional
+from typing import Any
 
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import ConfigKeyError, OmegaConfBaseException, ValidationError
@@ -23,19 +23,19 @@ class EnvConfig:
     id: str = "CartPole-v1"  # any registered gymnasium id
     num_envs: int = 16  # parallel copies stepped together (one batched forward per step)
     vectorization: str = "sync"  # sync | async | vector (the env's own numpy-vectorized version)
-    max_episode_steps: Optional[int] = None  # time limit; null keeps the env's registered limit
-    solved: Optional[float] = None  # return that counts as solving it (stop_return=solved)
-    kwargs: Dict[str, Any] = field(default_factory=dict)  # passed to gymnasium.make
+    max_episode_steps: int | None = None  # time limit; null keeps the env's registered limit
+    solved: float | None = None  # return that counts as solving it (stop_return=solved)
+    kwargs: dict[str, Any] = field(default_factory=dict)  # passed to gymnasium.make
 
 
 @dataclass
 class ModelConfig:
     name: str = "actor_critic"
-    hidden: List[int] = field(default_factory=lambda: [64, 64])  # trunk layer widths
+    hidden: list[int] = field(default_factory=lambda: [64, 64])  # trunk layer widths
     activation: str = "tanh"  # tanh | relu | leaky_relu | elu | gelu
     critic: bool = True  # add a value head (actor-critic); false: policy only
     shared: bool = True  # actor and critic share the trunk; false: two separate networks
-    critic_hidden: List[int] = field(default_factory=list)  # extra layers of the critic head
+    critic_hidden: list[int] = field(default_factory=list)  # extra layers of the critic head
     critic_activation: str = "none"  # none | tanh (the book squashes V(s) with tanh)
     detach_critic: bool = False  # stop the critic's gradient at the shared trunk
     init: str = "orthogonal"  # orthogonal | default (torch's)
@@ -48,7 +48,7 @@ class AlgoConfig:
     lr: float = 1e-3
     gamma: float = 0.99
     optimizer: str = "adam"  # adam | rmsprop
-    max_grad_norm: Optional[float] = 0.5  # null: no clipping
+    max_grad_norm: float | None = 0.5  # null: no clipping
 
 
 @dataclass
@@ -109,8 +109,8 @@ class TrainConfig:
     log_every_steps: int = 2000  # env steps between rows of metrics.csv
     torch_threads: int = 1  # small nets run fastest on one thread; also keeps sweeps from oversubscribing
     device: str = "cpu"  # cpu | cuda | auto
-    resume: Optional[str] = None  # a run directory to continue
-    optimized_metric: Optional[str] = None  # summary field returned to sweepers (Optuna)
+    resume: str | None = None  # a run directory to continue
+    optimized_metric: str | None = None  # summary field returned to sweepers (Optuna)
     progress: str = "auto"  # auto (bar on a terminal, log lines otherwise) | bar | log | none
 
 
@@ -234,7 +234,7 @@ def check_values(config: TrainConfig) -> None:
         )
 
 
-def resolve_stop_return(config: TrainConfig) -> Optional[float]:
+def resolve_stop_return(config: TrainConfig) -> float | None:
     """``stop_return``: null (never stop early), a number, or ``solved`` (the env's threshold)."""
     value = config.stop_return
     if value is None:

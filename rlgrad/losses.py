@@ -7,7 +7,6 @@ next-step autoreset inserts one reset step per finished episode, which must not 
 
 from __future__ import annotations
 
-import torch
 from torch import Tensor
 
 

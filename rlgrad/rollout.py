@@ -112,9 +112,14 @@ class Collector:
             return actions.numpy()
         return torch.clamp(actions, self.action_low, self.action_high).numpy()
 
-    def _env_step(self, actions: Tensor):
+    def _env_step(self, actions: Tensor, obs_out: Tensor | None = None):
+        """Step the envs; the next observation is copied into ``obs_out`` when given."""
         next_obs, reward, terminated, truncated, _ = self.envs.step(self.env_actions(actions))
-        self.obs = self._to_tensor(next_obs)
+        if obs_out is None:
+            self.obs = self._to_tensor(next_obs)
+        else:
+            obs_out.copy_(torch.from_numpy(next_obs))
+            self.obs = obs_out
         return reward, terminated, terminated | truncated
 
     def collect(self, n_steps: int) -> Rollout:
@@ -132,10 +137,10 @@ class Collector:
         with torch.inference_mode():
             for t in range(T):
                 actions[t] = self.policy.act(obs[t])
-                rewards[t], terminated[t], done[t] = self._env_step(actions[t])
-                obs[t + 1] = self.obs
+                rewards[t], terminated[t], done[t] = self._env_step(actions[t], obs_out=obs[t + 1])
                 valid[t] = ~self.reset_pending
                 self._track_episodes(rewards[t], done[t], valid[t], stats)
+        self.obs = obs[T].clone()  # the next rollout must not write into this one's buffer
         return Rollout(
             obs=obs,
             actions=actions,

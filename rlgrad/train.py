@@ -23,7 +23,7 @@ from omegaconf import DictConfig
 
 from rlgrad import checkpoint
 from rlgrad.algos import make_algorithm
-from rlgrad.config import ActorCriticConfig, TrainConfig, load_config, resolve_stop_return, to_container
+from rlgrad.config import TrainConfig, load_config, resolve_stop_return, to_container
 from rlgrad.envs import make_vec_env
 from rlgrad.envs.state import get_env_state, set_env_state
 from rlgrad.errors import ConfigError, TrainingDiverged
@@ -56,6 +56,7 @@ class Counters:
     evaluations: int = 0
     last_eval_step: int = -1
     wall_seconds: float = 0.0  # spent before this process started (resumed runs)
+    eval_seconds: float = 0.0
     best_eval_return: float | None = None
     final_eval_return: float | None = None
     final_eval_std: float | None = None
@@ -299,8 +300,10 @@ class Trainer:
         solved = False
         self.counters.last_eval_step = self.counters.env_steps
         if self.is_main:
+            eval_start = time.monotonic()
             result = self.evaluator.evaluate(self.policy, self.config.eval.deterministic, self.counters.evaluations)
             c = self.counters
+            c.eval_seconds += time.monotonic() - eval_start
             c.evaluations += 1
             c.final_eval_return, c.final_eval_std = result.mean, result.std
             self.sink.log_eval(c.env_steps, result.mean, result.std, len(result.returns))
@@ -360,6 +363,7 @@ class Trainer:
             "solved_at_episode": c.solved_at_episode,
             "solved_at_seconds": None if c.solved_at_seconds is None else round(c.solved_at_seconds, 3),
             "sps": round(c.env_steps / max(self.wall_seconds(), 1e-9), 1),
+            "train_sps": round(c.env_steps / max(self.wall_seconds() - c.eval_seconds, 1e-9), 1),
             "workers": self.world.size,
             "error": error,
         }

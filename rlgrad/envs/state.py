@@ -90,7 +90,7 @@ def set_env_state(envs, state: dict | None) -> bool:
     if state is None:
         return False
     if state["kind"] == "sync" and isinstance(envs, SyncVectorEnv) and len(state["envs"]) == envs.num_envs:
-        for env, env_state in zip(envs.envs, state["envs"]):
+        for env, env_state in zip(envs.envs, state["envs"], strict=True):
             _set_single_state(env, env_state)
         envs._autoreset_envs = _decode(state["autoreset"])
         return True

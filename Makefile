@@ -1,0 +1,44 @@
+# rlgrad: every target creates and uses its own virtualenv in .venv.
+PYTHON ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed-stamp
+EXTRAS := dev,box2d,report,video,export,sweep
+
+.DEFAULT_GOAL := help
+.PHONY: help setup train test test-fast smoke lint bench clean
+
+help: ## list the targets
+	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  make %-10s %s\n", $$1, $$2}'
+
+setup: $(STAMP) ## create .venv and install rlgrad with every extra (idempotent)
+
+$(STAMP): pyproject.toml
+	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+	# The CPU build of torch first: any other torch request would pull a multi-GB CUDA build.
+	$(BIN)/python -m pip install --quiet torch==2.13.0
+	$(BIN)/python -m pip install --quiet -e ".[$(EXTRAS)]"
+	touch $(STAMP)
+
+train: setup ## train the default A2C on CartPole-v1 until it is solved
+	$(BIN)/rlgrad train stop_return=solved
+
+test: setup ## run the whole test suite, slow learning checks included
+	$(BIN)/python -m pytest
+
+test-fast: setup ## the test suite without the slow learning checks
+	$(BIN)/python -m pytest -m "not slow"
+
+smoke: setup ## a few-second run of every algorithm
+	for algo in reinforce a2c nstep; do $(BIN)/rlgrad train algo=$$algo experiment=smoke || exit 1; done
+
+lint: setup ## ruff
+	$(BIN)/ruff check rlgrad tests benchmarks
+
+bench: setup ## time-to-solve and throughput benchmarks (minutes)
+	$(BIN)/python benchmarks/time_to_solve.py
+
+clean: ## remove outputs and caches (keeps .venv)
+	rm -rf outputs multirun .pytest_cache .ruff_cache
+	find . -name __pycache__ -type d -prune -not -path './.venv/*' -exec rm -rf {} +

@@ -36,6 +36,9 @@ examples:
 
 COMMANDS = {
     "train": "rlgrad.cli:train_command",
+    "eval": "rlgrad.eval_command:eval_command",
+    "report": "rlgrad.report:report_command",
+    "export": "rlgrad.export:export_command",
 }
 
 

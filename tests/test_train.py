@@ -1,0 +1,113 @@
+"""Training runs end to end: every algorithm on each kind of env, determinism, the CLI's run directory."""
+
+import csv
+import json
+from pathlib import Path
+
+import pytest
+import torch
+
+from conftest import compose_config, run_cli
+from rlgrad.metrics import WALL_COLUMNS
+from rlgrad.train import train
+
+SUMMARY_KEYS = {"status", "algo", "env", "seed", "env_steps", "episodes", "wall_seconds", "final_eval_return",
+                "best_eval_return", "solved_at_step", "error"}
+
+
+def read_csv(path: Path) -> list[dict]:
+    with path.open(newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def learning_columns(path: Path) -> list[dict]:
+    return [{k: v for k, v in row.items() if k not in WALL_COLUMNS} for row in read_csv(path)]
+
+
+@pytest.mark.parametrize("env", ["cartpole", "pendulum", "gridworld"])
+@pytest.mark.parametrize("algo", ["reinforce", "a2c", "nstep"])
+def test_smoke_run_of_every_algorithm(algo, env, tmp_path):
+    summary = train(compose_config(f"algo={algo}", f"env={env}", "experiment=smoke", "progress=none"), tmp_path)
+    assert summary["status"] == "completed"
+    assert summary["env_steps"] >= 1500 and summary["episodes"] > 0
+    rows = read_csv(tmp_path / "metrics.csv")
+    assert rows and all(float(r["step"]) > 0 for r in rows)
+    losses = {"policy_loss"} if algo == "reinforce" else {"policy_loss", "value_loss", "entropy", "explained_variance"}
+    assert losses <= set(rows[0])
+    assert len(read_csv(tmp_path / "eval.csv")) >= 1
+
+
+def test_same_seed_same_metrics(tmp_path):
+    overrides = ("experiment=smoke", "progress=none", "seed=3")
+    train(compose_config(*overrides), tmp_path / "a")
+    train(compose_config(*overrides), tmp_path / "b")
+    assert learning_columns(tmp_path / "a" / "metrics.csv") == learning_columns(tmp_path / "b" / "metrics.csv")
+    assert read_csv(tmp_path / "a" / "eval.csv") == read_csv(tmp_path / "b" / "eval.csv")
+    other = tmp_path / "c"
+    train(compose_config("experiment=smoke", "progress=none", "seed=4"), other)
+    assert learning_columns(tmp_path / "a" / "metrics.csv") != learning_columns(other / "metrics.csv")
+
+
+def test_reinforce_same_seed_same_metrics(tmp_path):
+    overrides = ("algo=reinforce", "experiment=smoke", "progress=none", "seed=0")
+    train(compose_config(*overrides), tmp_path / "a")
+    train(compose_config(*overrides), tmp_path / "b")
+    assert learning_columns(tmp_path / "a" / "metrics.csv") == learning_columns(tmp_path / "b" / "metrics.csv")
+
+
+def test_stop_return_ends_the_run_as_solved(tmp_path):
+    # Any policy reaches a return of 5 on CartPole, so the first evaluation solves it.
+    summary = train(compose_config("experiment=smoke", "progress=none", "stop_return=5"), tmp_path)
+    assert summary["status"] == "solved"
+    assert summary["solved_at_step"] == summary["env_steps"] < 1500
+    assert summary["best_eval_return"] >= 5
+
+
+def test_cli_run_directory(tmp_path):
+    run_dir = tmp_path / "run"
+    result = run_cli("train", "algo=a2c", "experiment=smoke", f"hydra.run.dir={run_dir}")
+    assert result.returncode == 0, result.stderr
+    assert f"run directory: {run_dir}" in result.stdout
+    assert "final evaluation return:" in result.stdout
+    assert f"tensorboard --logdir {run_dir / 'tb'}" in result.stdout
+    # No bar without a terminal: plain progress lines instead.
+    assert "step " in result.stdout
+
+    assert (run_dir / ".hydra" / "config.yaml").is_file()
+    rows = read_csv(run_dir / "metrics.csv")
+    assert {"step", "episode", "episode_return", "episode_length", "policy_loss", "value_loss", "sps",
+            "wall_seconds"} <= set(rows[0])
+    assert list(read_csv(run_dir / "eval.csv")[0]) == ["step", "return_mean", "return_std", "episodes"]
+    assert list((run_dir / "tb").glob("events.out.tfevents.*"))
+
+    summary = json.loads((run_dir / "summary.json").read_text())
+    assert SUMMARY_KEYS <= set(summary) and summary["status"] == "completed" and summary["error"] is None
+    assert summary["algo"] == "a2c" and summary["env"] == "CartPole-v1" and summary["seed"] == 0
+
+    for name in ("best.pt", "last.pt"):
+        payload = torch.load(run_dir / "checkpoints" / name, weights_only=True)
+        assert {"model", "optimizer", "counters", "config", "rng"} <= set(payload)
+        assert payload["config"]["env"]["id"] == "CartPole-v1"
+    last = torch.load(run_dir / "checkpoints" / "last.pt", weights_only=True)
+    assert last["counters"]["env_steps"] == summary["env_steps"]
+
+
+def test_tensorboard_tags(tmp_path):
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    train(compose_config("experiment=smoke", "progress=none"), tmp_path)
+    events = EventAccumulator(str(tmp_path / "tb"))
+    events.Reload()
+    tags = set(events.Tags()["scalars"])
+    assert {"charts/episodic_return", "charts/sps", "losses/policy_loss", "losses/value_loss",
+            "eval/return_mean"} <= tags
+
+
+def test_cli_help_lists_commands_and_groups():
+    top = run_cli("--help")
+    assert top.returncode == 0 and all(c in top.stdout for c in ("train", "eval", "report", "export"))
+    train_help = run_cli("train", "--help")
+    assert train_help.returncode == 0
+    assert all(group in train_help.stdout for group in ("algo:", "env:", "model:"))
+    job = run_cli("train", "algo=reinforce", "--cfg", "job")
+    assert job.returncode == 0 and "name: reinforce" in job.stdout

@@ -77,6 +77,7 @@ def train_command(args: list[str], debug: bool) -> None:
     # Hydra would print errors itself and exit 1; with this set it raises them to us instead.
     os.environ["HYDRA_FULL_ERROR"] = "1"
     entry = hydra.main(version_base="1.3", config_path=str(CONFIG_DIR), config_name="train")(hydra_task)
+    args = _resume_args(args)
     sys.argv = ["rlgrad train", *args]
     try:
         entry()
@@ -91,6 +92,20 @@ def train_command(args: list[str], debug: bool) -> None:
         if debug:
             raise
         fail(f"training failed: {exc}", code=1)
+
+
+def _resume_args(args: list[str]) -> list[str]:
+    """``resume=RUN_DIR`` continues in RUN_DIR: Hydra must neither make a new directory nor
+    overwrite the run's .hydra/config.yaml with this invocation's config."""
+    resume = [a.split("=", 1)[1] for a in args if a.startswith("resume=")]
+    if not resume or resume[-1] in ("", "null"):
+        return args
+    if "-m" in args or "--multirun" in args:
+        fail("resume= continues one run: drop -m/--multirun and resume each run directory on its own")
+    from rlgrad.resume import check_run_dir
+
+    run_dir = check_run_dir(resume[-1])
+    return [*args, f"hydra.run.dir='{run_dir}'", "hydra.output_subdir=null"]
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -372,7 +372,8 @@ class Trainer:
         summary = self.summary(status, error)
         if not self.is_main:
             return summary
-        if self.pending.updates and status != "failed":
+        if self.pending.updates and status in ("completed", "solved"):
+            # An interrupted run keeps its partial row in the checkpoint: resuming completes it.
             self._log_row()
         if save:
             self._save_checkpoint(periodic=False)
@@ -415,8 +416,12 @@ class Trainer:
             self.evaluator.close()
 
 
-def train(cfg: DictConfig | TrainConfig, run_dir: str | Path | None = None, world=None) -> dict:
-    """Train one run into ``run_dir`` (default: Hydra's output directory); returns the summary."""
+def train(cfg: DictConfig | TrainConfig, run_dir: str | Path | None = None, world=None,
+          resume_payload: dict | None = None) -> dict:
+    """Train one run into ``run_dir`` (default: Hydra's output directory); returns the summary.
+
+    With ``resume_payload`` (a checkpoint of this run) the run continues where it stopped.
+    """
     config = cfg if isinstance(cfg, TrainConfig) else load_config(cfg)
     if run_dir is None:
         from hydra.core.hydra_config import HydraConfig
@@ -426,7 +431,7 @@ def train(cfg: DictConfig | TrainConfig, run_dir: str | Path | None = None, worl
     run_dir.mkdir(parents=True, exist_ok=True)
     trainer = Trainer(config, run_dir, world=world)
     try:
-        return trainer.run()
+        return trainer.run(resume_payload)
     finally:
         trainer.close()
 
@@ -448,13 +453,21 @@ def hydra_task(cfg: DictConfig):
     from hydra.core.hydra_config import HydraConfig
     from omegaconf import OmegaConf
 
-    run_dir = Path(HydraConfig.get().runtime.output_dir)
-    try:
-        config = load_config(cfg)
-    except ConfigError as exc:
-        failed_summary(run_dir, OmegaConf.to_container(cfg, resolve=False), str(exc))
-        raise
-    summary = train(config, run_dir)
+    hydra_cfg = HydraConfig.get()
+    run_dir = Path(hydra_cfg.runtime.output_dir)
+    payload = None
+    if cfg.get("resume"):
+        # Nothing is written on failure here: the directory holds the run being resumed.
+        from rlgrad.resume import prepare_resume
+
+        config, payload, run_dir = prepare_resume(cfg, list(hydra_cfg.overrides.task))
+    else:
+        try:
+            config = load_config(cfg)
+        except ConfigError as exc:
+            failed_summary(run_dir, OmegaConf.to_container(cfg, resolve=False), str(exc))
+            raise
+    summary = train(config, run_dir, resume_payload=payload)
     _print_outcome(summary, run_dir)
     if config.optimized_metric is None:
         return summary

@@ -1,0 +1,66 @@
+"""``rlgrad train resume=RUN_DIR``: continue a run in its own directory from ``checkpoints/last.pt``.
+
+The experiment is the checkpoint's config. Overrides may change only what does not change the
+experiment (budget, evaluation and checkpoint schedule, output); anything else (algo, env, model,
+seed...) is refused, since the resumed run would no longer be the run it continues.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from omegaconf import DictConfig, OmegaConf
+
+from rlgrad import checkpoint
+from rlgrad.config import TrainConfig, load_config
+from rlgrad.errors import ConfigError
+
+# Keys (or key prefixes ending in ".") that a resumed run may change.
+RESUMABLE = ("total_steps", "stop_return", "eval.", "checkpoint.", "log_every_steps", "progress",
+             "torch_threads", "device", "resume", "optimized_metric")
+
+
+def check_run_dir(path: str | Path) -> Path:
+    run_dir = Path(path).expanduser()
+    if not run_dir.is_dir():
+        raise ConfigError(f"resume={path}: no such directory; give a run directory from outputs/")
+    if not (run_dir / ".hydra" / "config.yaml").is_file():
+        raise ConfigError(f"resume={path} is not a run directory (no .hydra/config.yaml)")
+    if not (run_dir / "checkpoints" / "last.pt").is_file():
+        raise ConfigError(f"resume={path} has no checkpoints/last.pt to continue from")
+    return run_dir
+
+
+def _key(override: str) -> str:
+    key = override.split("=", 1)[0].lstrip("+~")
+    return key
+
+
+def _resumable(key: str) -> bool:
+    return any(key == k or (k.endswith(".") and key.startswith(k)) for k in RESUMABLE)
+
+
+def prepare_resume(cfg: DictConfig, task_overrides: list[str]) -> tuple[TrainConfig, dict, Path]:
+    """The resumed run's config (checkpoint config + allowed overrides), checkpoint and directory."""
+    run_dir = check_run_dir(cfg.resume)
+    refused = [o for o in task_overrides if not o.startswith("hydra.") and not _resumable(_key(o))]
+    if refused:
+        raise ConfigError(
+            f"resume={cfg.resume}: '{refused[0]}' would change the experiment; a resumed run may only change "
+            f"{', '.join(k.rstrip('.') + ('.*' if k.endswith('.') else '') for k in RESUMABLE)}"
+        )
+    payload = checkpoint.load(run_dir / "checkpoints" / "last.pt")
+    merged = OmegaConf.create(payload["config"])
+    for override in task_overrides:
+        key = _key(override)
+        if not override.startswith("hydra.") and key != "resume":
+            OmegaConf.update(merged, key, OmegaConf.select(cfg, key), force_add=True)
+    merged.resume = str(run_dir)
+    config = load_config(merged)
+    steps = payload["counters"]["env_steps"]
+    if steps >= config.total_steps:
+        raise ConfigError(
+            f"resume={cfg.resume}: the run already has {steps:,} of total_steps={config.total_steps:,}; "
+            f"raise the budget, for example total_steps={2 * config.total_steps}"
+        )
+    return config, payload, run_dir

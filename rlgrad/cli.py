@@ -8,14 +8,14 @@ line on stderr and exit code 2; ``--debug`` (or ``HYDRA_FULL_ERROR=1``) shows th
 from __future__ import annotations
 
 import os
+import re
 import sys
 import warnings
 from pathlib import Path
 
-from rlgrad.errors import UserError
+from rlgrad.errors import UserError, debugging, fail
 
 CONFIG_DIR = Path(__file__).resolve().parent.parent / "configs"
-EXIT_USER_ERROR = 2
 
 USAGE = """usage: rlgrad COMMAND [key=value ...]
 
@@ -42,11 +42,6 @@ COMMANDS = {
 }
 
 
-def fail(message: str, code: int = EXIT_USER_ERROR) -> None:
-    print(f"rlgrad: error: {message}", file=sys.stderr)
-    sys.exit(code)
-
-
 def _hydra_message(exc: BaseException) -> str:
     """One line for Hydra's and OmegaConf's composition errors."""
     from hydra.errors import MissingConfigException, OverrideParseException
@@ -55,6 +50,11 @@ def _hydra_message(exc: BaseException) -> str:
         missing = exc.missing_cfg_file or ""
         group, _, choice = missing.rpartition("/")
         return f"unknown {group or 'config'} '{choice}': choose one of {', '.join(sorted(exc.options))}"
+    unknown = re.match(r"Could not override '([^']+)'", str(exc))
+    if unknown:
+        from rlgrad.config import suggest_key
+
+        return f"unknown config key '{unknown.group(1)}': {suggest_key(unknown.group(1))}"
     if isinstance(exc, OverrideParseException):
         return f"cannot parse override '{exc.override}': write key=value, for example algo.lr=3e-4"
     lines = [line.strip() for line in str(exc).splitlines() if line.strip()]
@@ -71,27 +71,28 @@ def train_command(args: list[str], debug: bool) -> None:
     from hydra.errors import HydraException
     from omegaconf.errors import OmegaConfBaseException
 
-    from rlgrad.errors import TrainingDiverged
     from rlgrad.train import RunInterrupted, hydra_task
 
-    # Hydra would print errors itself and exit 1; with this set it raises them to us instead.
-    os.environ["HYDRA_FULL_ERROR"] = "1"
+    # Hydra would print composition errors itself and exit 1; with this set it raises them to us.
+    # Errors inside a job are reported by hydra_task itself (rlgrad.errors.fail).
     entry = hydra.main(version_base="1.3", config_path=str(CONFIG_DIR), config_name="train")(hydra_task)
-    args = _resume_args(args)
-    sys.argv = ["rlgrad train", *args]
+    sys.argv = ["rlgrad train", *_resume_args(args)]
+    previous = os.environ.get("HYDRA_FULL_ERROR")
+    os.environ["HYDRA_FULL_ERROR"] = "1"
     try:
         entry()
     except RunInterrupted as exc:
         print(f"rlgrad: {exc}; checkpoint and summary saved", file=sys.stderr)
         sys.exit(exc.exit_code)
-    except (UserError, HydraException, OmegaConfBaseException) as exc:
+    except (HydraException, OmegaConfBaseException) as exc:
         if debug:
             raise
-        fail(str(exc) if isinstance(exc, UserError) else _hydra_message(exc))
-    except TrainingDiverged as exc:
-        if debug:
-            raise
-        fail(f"training failed: {exc}", code=1)
+        fail(_hydra_message(exc))
+    finally:
+        if previous is None:
+            os.environ.pop("HYDRA_FULL_ERROR", None)
+        else:
+            os.environ["HYDRA_FULL_ERROR"] = previous
 
 
 def _resume_args(args: list[str]) -> list[str]:
@@ -111,6 +112,7 @@ def _resume_args(args: list[str]) -> list[str]:
 def main(argv: list[str] | None = None) -> None:
     argv = list(sys.argv[1:] if argv is None else argv)
     debug = "--debug" in argv or os.environ.get("HYDRA_FULL_ERROR") == "1"
+    os.environ["RLGRAD_DEBUG"] = "1" if debug else "0"
     argv = [a for a in argv if a != "--debug"]
     if not argv or argv[0] in ("-h", "--help", "help"):
         print(USAGE, end="")
@@ -124,9 +126,9 @@ def main(argv: list[str] | None = None) -> None:
     warnings.filterwarnings("ignore", message=".*pkg_resources.*")
     function = getattr(importlib.import_module(module_name), function_name)
     try:
-        function(rest, debug)
+        function(rest, debugging())
     except UserError as exc:
-        if debug:
+        if debugging():
             raise
         fail(str(exc))
     except KeyboardInterrupt:

@@ -129,11 +129,34 @@ CHOICES = {
 SUMMARY_METRICS = ("best_eval_return", "final_eval_return", "solved_at_step", "env_steps", "wall_seconds")
 
 
-def _one_line(exc: OmegaConfBaseException) -> str:
+def _one_line(exc: OmegaConfBaseException, prefix: str = "") -> str:
     """OmegaConf messages span lines (full_key, object_type): keep the first and name the key."""
     first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
     key = getattr(exc, "full_key", None)
-    return f"{first} (key '{key}')" if key and f"'{key}'" not in first else first
+    return f"{prefix}{key}: {first}" if key else first
+
+
+def known_keys() -> list[str]:
+    """Every dotted config key of the schemas (any algorithm's), for suggestions."""
+    import dataclasses
+
+    def walk(schema: type, prefix: str) -> list[str]:
+        keys = []
+        for f in dataclasses.fields(schema):
+            nested = f.default_factory if f.default_factory is not dataclasses.MISSING else None
+            if nested is not None and dataclasses.is_dataclass(nested):
+                keys += walk(nested, f"{prefix}{f.name}.")
+            elif f.name != "algo":
+                keys.append(prefix + f.name)
+        return keys
+
+    algo_keys = {k for schema in ALGO_SCHEMAS.values() for k in walk(schema, "algo.")}
+    return walk(TrainConfig, "") + sorted(algo_keys)
+
+
+def suggest_key(key: str) -> str:
+    close = difflib.get_close_matches(key, known_keys(), n=2, cutoff=0.6)
+    return f"did you mean {' or '.join(close)}?" if close else "see README.md for every key"
 
 
 def _merge(schema: type, node: Any, prefix: str) -> Any:
@@ -147,7 +170,7 @@ def _merge(schema: type, node: Any, prefix: str) -> Any:
         hint = f"did you mean '{prefix}{close[0]}'?" if close else f"valid keys: {', '.join(valid)}"
         raise ConfigError(f"unknown config key '{prefix}{key}': {hint}") from None
     except ValidationError as exc:
-        raise ConfigError(f"bad config value: {_one_line(exc)}") from None
+        raise ConfigError(f"wrong type for {_one_line(exc, prefix)}") from None
 
 
 def load_config(cfg: DictConfig | dict) -> TrainConfig:

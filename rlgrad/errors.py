@@ -15,3 +15,22 @@ class CheckpointError(UserError):
 
 class TrainingDiverged(RuntimeError):
     """A loss or parameter became NaN or infinite."""
+
+
+EXIT_USER_ERROR = 2
+EXIT_FAILED = 1
+
+
+def debugging() -> bool:
+    """``--debug`` (which sets RLGRAD_DEBUG) or HYDRA_FULL_ERROR=1: show tracebacks."""
+    import os
+
+    return os.environ.get("RLGRAD_DEBUG") == "1"
+
+
+def fail(message: str, code: int = EXIT_USER_ERROR):
+    """Print the one-line error and exit; the single place that formats errors for users."""
+    import sys
+
+    print(f"rlgrad: error: {message}", file=sys.stderr, flush=True)
+    raise SystemExit(code)

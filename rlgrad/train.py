@@ -449,7 +449,26 @@ def _print_outcome(summary: dict, run_dir: Path) -> None:
 
 
 def hydra_task(cfg: DictConfig):
-    """The ``@hydra.main`` task: validate, train, print the outcome, return the sweep objective."""
+    """The ``@hydra.main`` task: validate, train, print the outcome, return the sweep objective.
+
+    User mistakes and diverged runs end here in one line and an exit code (2 and 1): raised as
+    SystemExit, they pass through Hydra's job runner, which would otherwise print its own report.
+    """
+    from rlgrad.errors import EXIT_FAILED, UserError, debugging, fail
+
+    try:
+        return _run_job(cfg)
+    except UserError as exc:
+        if debugging():
+            raise
+        fail(str(exc))
+    except TrainingDiverged as exc:
+        if debugging():
+            raise
+        fail(f"training failed: {exc}", code=EXIT_FAILED)
+
+
+def _run_job(cfg: DictConfig):
     from hydra.core.hydra_config import HydraConfig
     from omegaconf import OmegaConf
 

@@ -1,0 +1,177 @@
+"""``rlgrad eval RUN_DIR [key=value ...]``: evaluate a trained policy, optionally record a video.
+
+Keys: ``checkpoint=best|last|PATH`` (default best), ``episodes=N`` (10), ``deterministic=true|false``
+(default: the run's ``eval.deterministic``), ``seed=N`` (default: the run's seed), ``video=true``
+(one more episode rendered to ``RUN_DIR/videos/``), ``device=cpu|cuda|auto``.
+
+The episodes run on the same batched :class:`~rlgrad.evaluation.Evaluator` that training uses, so
+a deterministic evaluation with the same seed gives the same returns every time. Results go to
+stdout and to ``RUN_DIR/eval_<timestamp>.json``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import time
+from datetime import datetime
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from rlgrad.errors import UserError
+
+ALLOWED = {"checkpoint": str, "episodes": int, "deterministic": bool, "seed": int, "video": bool, "device": str}
+DEFAULT_EPISODES = 10
+TIMESTAMP = "%Y-%m-%d_%H-%M-%S-%f"  # the run directories' format; microseconds keep two evals apart
+VIDEO_SEED_OFFSET = 2_000_003  # the video episode is not one of the evaluated ones
+
+
+def eval_command(args: list[str], debug: bool) -> dict:
+    """Parse ``args``, evaluate, print the result, write ``eval_<timestamp>.json``; returns the record."""
+    from rlgrad.cli import parse_key_values
+
+    paths, options = parse_key_values(args, ALLOWED, positional=1)
+    if not paths:
+        raise UserError("rlgrad eval needs a run directory: rlgrad eval RUN_DIR [episodes=10 checkpoint=best]")
+    return evaluate_run(paths[0], **options)
+
+
+def evaluate_run(target: str | Path, checkpoint: str = "best", episodes: int = DEFAULT_EPISODES,
+                 deterministic: bool | None = None, seed: int | None = None, video: bool = False,
+                 device: str = "cpu") -> dict:
+    """Evaluate the policy of ``target`` (a run directory or ``.pt`` file); see the module docstring."""
+    from rlgrad.artifacts import load_trained_policy
+    from rlgrad.evaluation import Evaluator
+    from rlgrad.train import resolve_device
+
+    if episodes < 1:
+        raise UserError(f"episodes={episodes} is invalid: give at least one episode, for example episodes=10")
+    if seed is not None and seed < 0:
+        raise UserError(f"seed={seed} is invalid: give a seed >= 0")
+    if device not in ("cpu", "cuda", "auto"):
+        raise UserError(f"device={device!r} is not allowed: choose one of cpu, cuda, auto")
+    torch_device = resolve_device(device)
+    trained = load_trained_policy(target, checkpoint, torch_device)
+    config = trained.config
+    deterministic = config.eval.deterministic if deterministic is None else deterministic
+    seed = config.seed if seed is None else seed
+
+    started = time.monotonic()
+    evaluator = Evaluator(config.env, episodes, seed, torch_device)
+    try:
+        result = evaluator.evaluate(trained.policy, deterministic, index=0)
+    finally:
+        evaluator.close()
+    record = {
+        "run_dir": str(trained.run_dir),
+        "checkpoint": str(trained.checkpoint_path),
+        "checkpoint_env_steps": trained.env_steps,
+        "env": config.env.id,
+        "episodes": episodes,
+        "deterministic": deterministic,
+        "seed": seed,
+        "return_mean": result.mean,
+        "return_std": result.std,
+        "length_mean": float(np.mean(result.lengths)),
+        "length_std": float(np.std(result.lengths)),
+        "returns": [float(r) for r in result.returns],
+        "lengths": [int(n) for n in result.lengths],
+        "seconds": round(time.monotonic() - started, 3),
+        "video": None,
+    }
+    stamp = datetime.now().strftime(TIMESTAMP)
+    if video:
+        record["video"] = str(record_video(trained, deterministic, seed, stamp))
+    out = trained.run_dir / f"eval_{stamp}.json"
+    out.write_text(json.dumps(record, indent=2) + "\n")
+
+    mode = "deterministic" if deterministic else "stochastic"
+    steps = "" if trained.env_steps is None else f" (after {trained.env_steps:,} steps)"
+    print(f"checkpoint: {trained.checkpoint_path}{steps}")
+    print(f"{config.env.id}, {episodes} episodes, {mode}, seed {seed}")
+    print(f"return: {record['return_mean']:.2f} ± {record['return_std']:.2f}   "
+          f"length: {record['length_mean']:.1f} ± {record['length_std']:.1f}")
+    if record["video"]:
+        print(f"video: {record['video']}")
+    print(f"results: {out}")
+    return record
+
+
+def record_video(trained, deterministic: bool, seed: int, stamp: str) -> Path:
+    """Play one episode on an ``rgb_array`` env and write it to ``RUN_DIR/videos/``.
+
+    MP4 through imageio's ffmpeg plugin when ``imageio-ffmpeg`` is installed, else a GIF. Frames
+    are streamed to the writer, so a long episode does not sit in memory.
+    """
+    os.environ.setdefault("SDL_VIDEODRIVER", "dummy")  # pygame-based renderers need no display
+    try:
+        import imageio.v2 as imageio
+    except ImportError:
+        raise UserError("video=true needs imageio: pip install 'rlgrad[video]'") from None
+    import gymnasium as gym
+
+    from rlgrad.envs import make_env
+
+    config = trained.config
+    try:
+        env = make_env(config.env, render_mode="rgb_array")
+    except (ValueError, TypeError, gym.error.Error) as exc:
+        raise UserError(f"env '{config.env.id}' cannot render rgb_array frames ({exc}): run without video=true") from None
+    policy, device = trained.policy, next(trained.policy.parameters()).device
+    box = isinstance(env.action_space, gym.spaces.Box)
+    fps = int(env.metadata.get("render_fps") or 30)
+    directory = trained.run_dir / "videos"
+    directory.mkdir(parents=True, exist_ok=True)
+    suffix = ".mp4" if _have_ffmpeg() else ".gif"
+    partial = directory / f".recording_{stamp}{suffix}"
+    episode_return = 0.0
+    try:
+        obs, _ = env.reset(seed=seed + VIDEO_SEED_OFFSET)
+        frame = env.render()
+        if frame is None:
+            raise UserError(f"env '{config.env.id}' returned no rgb_array frame: run without video=true")
+        writer_args = {"fps": fps, "macro_block_size": 1} if suffix == ".mp4" else {"duration": 1000 / fps, "loop": 0}
+        with imageio.get_writer(partial, **writer_args) as writer:
+            writer.append_data(_even(frame))
+            done = False
+            with torch.inference_mode():
+                while not done:
+                    action = policy.act(torch.as_tensor(obs, dtype=torch.float32, device=device).unsqueeze(0),
+                                        deterministic)[0].cpu().numpy()
+                    if box:
+                        action = np.clip(action, env.action_space.low, env.action_space.high)
+                    obs, reward, terminated, truncated, _ = env.step(action if box else int(action))
+                    episode_return += float(reward)
+                    done = terminated or truncated
+                    writer.append_data(_even(env.render()))
+    except BaseException:
+        partial.unlink(missing_ok=True)
+        raise
+    finally:
+        env.close()
+    shown = f"{episode_return:.1f}" if math.isfinite(episode_return) else "nan"
+    final = directory / f"{trained.checkpoint_label}_{stamp}_return_{shown}{suffix}"
+    partial.replace(final)
+    return final
+
+
+def _have_ffmpeg() -> bool:
+    try:
+        import imageio_ffmpeg
+
+        imageio_ffmpeg.get_ffmpeg_exe()
+        return True
+    except Exception:  # not installed, or no binary for this platform
+        return False
+
+
+def _even(frame: np.ndarray) -> np.ndarray:
+    """Pad a frame to even height and width: H.264 (yuv420p) cannot encode odd sizes."""
+    frame = np.asarray(frame, dtype=np.uint8)
+    pad_h, pad_w = frame.shape[0] % 2, frame.shape[1] % 2
+    if pad_h or pad_w:
+        frame = np.pad(frame, ((0, pad_h), (0, pad_w), (0, 0)), mode="edge")
+    return frame

@@ -1,0 +1,212 @@
+"""``rlgrad export RUN_DIR format=torchscript|onnx``: a self-contained policy file.
+
+Keys: ``format=torchscript|onnx`` (default torchscript), ``checkpoint=best|last|PATH`` (default
+best), ``out=FILE`` (default ``RUN_DIR/export/policy_<checkpoint>.pt`` or ``.onnx``).
+
+The exported module takes a batch of observations ``obs`` (float32, ``[batch, obs_dim]``) and
+returns the deterministic action (argmax / mean, clipped to the action bounds) and, for discrete
+actions, the action probabilities:
+
+- discrete: ``(action int64 [batch], probs float32 [batch, n])``
+- continuous: ``(action float32 [batch, act_dim],)``
+
+It needs only torch (TorchScript: ``torch.jit.load``) or onnxruntime (ONNX, one file, weights
+inside), not rlgrad. After writing, the file is loaded back and checked against the checkpoint's
+policy on random observations; a mismatch is an error, not a silent bad export.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import warnings
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import torch
+from torch import Tensor, nn
+
+from rlgrad.errors import UserError
+
+ALLOWED = {"format": str, "checkpoint": str, "out": str}
+FORMATS = {"torchscript": ".pt", "onnx": ".onnx"}
+CHECK_BATCH = 64
+ATOL = 1e-5
+
+
+class DiscretePolicy(nn.Module):
+    """obs -> (argmax action, softmax probabilities); plain modules, so TorchScript and ONNX take it."""
+
+    def __init__(self, trunk: nn.Module, logits: nn.Linear):
+        super().__init__()
+        self.trunk = trunk
+        self.logits = logits
+
+    def forward(self, obs: Tensor) -> tuple[Tensor, Tensor]:
+        logits = self.logits(self.trunk(obs))
+        return torch.argmax(logits, dim=-1), torch.softmax(logits, dim=-1)
+
+
+class ContinuousPolicy(nn.Module):
+    """obs -> (Gaussian mean clipped to the action bounds,)."""
+
+    def __init__(self, trunk: nn.Module, mean: nn.Linear, low: np.ndarray, high: np.ndarray):
+        super().__init__()
+        self.trunk = trunk
+        self.mean = mean
+        self.register_buffer("low", torch.as_tensor(low, dtype=torch.float32))
+        self.register_buffer("high", torch.as_tensor(high, dtype=torch.float32))
+
+    def forward(self, obs: Tensor) -> tuple[Tensor]:
+        return (torch.clamp(self.mean(self.trunk(obs)), self.low, self.high),)
+
+
+def exportable(policy, action_space: gym.Space) -> nn.Module:
+    """The inference part of a :class:`~rlgrad.policies.PolicyNetwork` (no critic), as an nn.Module."""
+    from rlgrad.distributions import CategoricalHead
+
+    if isinstance(policy.actor, CategoricalHead):
+        module = DiscretePolicy(policy.trunk, policy.actor.logits)
+    else:
+        module = ContinuousPolicy(policy.trunk, policy.actor.mean, action_space.low, action_space.high)
+    return module.eval()
+
+
+def reference_outputs(policy, action_space: gym.Space, obs: Tensor) -> tuple[Tensor, ...]:
+    """What the checkpoint's own policy says for ``obs``: the values an export must reproduce."""
+    with torch.inference_mode():
+        dist, _ = policy(obs)
+        if isinstance(action_space, gym.spaces.Discrete):
+            return dist.mode(), dist.probs
+        low = torch.as_tensor(action_space.low, dtype=torch.float32)
+        high = torch.as_tensor(action_space.high, dtype=torch.float32)
+        return (torch.clamp(dist.mode(), low, high),)
+
+
+def random_observations(space: gym.Space, batch: int, seed: int = 0) -> Tensor:
+    """Observations to compare on: uniform inside finite bounds, standard normal where unbounded."""
+    rng = np.random.default_rng(seed)
+    low = np.broadcast_to(np.asarray(space.low, dtype=np.float64), space.shape)
+    high = np.broadcast_to(np.asarray(space.high, dtype=np.float64), space.shape)
+    finite = np.isfinite(low) & np.isfinite(high)
+    normal = rng.standard_normal((batch, *space.shape))
+    uniform = rng.uniform(np.where(finite, low, 0.0), np.where(finite, high, 1.0), size=(batch, *space.shape))
+    return torch.as_tensor(np.where(finite, uniform, normal), dtype=torch.float32)
+
+
+def output_names(action_space: gym.Space) -> list[str]:
+    return ["action", "probs"] if isinstance(action_space, gym.spaces.Discrete) else ["action"]
+
+
+def export_torchscript(module: nn.Module, path: Path, metadata: dict) -> None:
+    scripted = torch.jit.script(module)
+    scripted.save(str(path), _extra_files={"rlgrad.json": json.dumps(metadata)})
+
+
+def export_onnx(module: nn.Module, example: Tensor, path: Path, metadata: dict) -> None:
+    """ONNX through the dynamo exporter, batch dimension dynamic, weights inside the one file."""
+    import onnx
+
+    names = metadata["outputs"]
+    # The exporter logs warnings about optional packages (torchvision) and deprecations: not ours to fix.
+    loggers = [logging.getLogger(name) for name in ("torch.onnx", "torch._dynamo", "torch.export")]
+    levels = [logger.level for logger in loggers]
+    try:
+        for logger in loggers:
+            logger.setLevel(logging.ERROR)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            torch.onnx.export(
+                module, (example,), str(path), dynamo=True, external_data=False, verbose=False,
+                input_names=["obs"], output_names=names,
+                dynamic_shapes={"obs": {0: torch.export.Dim("batch")}},
+            )
+    finally:
+        for logger, level in zip(loggers, levels):
+            logger.setLevel(level)
+    model = onnx.load(str(path))
+    onnx.helper.set_model_props(model, {"rlgrad": json.dumps(metadata)})
+    onnx.save(model, str(path))
+
+
+def run_exported(path: Path, fmt: str, obs: Tensor) -> tuple[np.ndarray, ...]:
+    """Load an exported file the way a user would (no rlgrad) and run it on ``obs``."""
+    if fmt == "torchscript":
+        loaded = torch.jit.load(str(path))
+        with torch.inference_mode():
+            return tuple(t.numpy() for t in loaded(obs))
+    import onnxruntime as ort
+
+    session = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+    return tuple(session.run(None, {"obs": obs.numpy()}))
+
+
+def max_difference(expected: tuple[Tensor, ...], actual: tuple[np.ndarray, ...]) -> float:
+    """Largest absolute difference over all outputs (inf when shapes or counts differ)."""
+    if len(expected) != len(actual):
+        return float("inf")
+    worst = 0.0
+    for e, a in zip(expected, actual):
+        e = e.numpy()
+        if e.shape != a.shape:
+            return float("inf")
+        worst = max(worst, float(np.max(np.abs(e.astype(np.float64) - a.astype(np.float64)))) if e.size else 0.0)
+    return worst
+
+
+def export_command(args: list[str], debug: bool) -> Path:
+    """Parse ``args``, export, check the export, print where it went; returns the file's path."""
+    from rlgrad.cli import parse_key_values
+
+    paths, options = parse_key_values(args, ALLOWED, positional=1)
+    if not paths:
+        raise UserError("rlgrad export needs a run directory: rlgrad export RUN_DIR format=torchscript|onnx")
+    return export_run(paths[0], **options)
+
+
+def export_run(target: str | Path, format: str = "torchscript", checkpoint: str = "best",
+               out: str | Path | None = None) -> Path:
+    """Export the policy of ``target`` (a run directory or ``.pt`` file); see the module docstring."""
+    from rlgrad.artifacts import load_trained_policy
+
+    if format not in FORMATS:
+        raise UserError(f"format={format!r} is not supported: choose one of {', '.join(FORMATS)}")
+    if format == "onnx":
+        try:
+            import onnx  # noqa: F401
+            import onnxruntime  # noqa: F401
+            import onnxscript  # noqa: F401
+        except ImportError as exc:
+            raise UserError(f"format=onnx needs {exc.name}: pip install 'rlgrad[export]'") from None
+    trained = load_trained_policy(target, checkpoint)
+    path = Path(out) if out else trained.run_dir / "export" / f"policy_{trained.checkpoint_label}{FORMATS[format]}"
+    path.parent.mkdir(parents=True, exist_ok=True)
+
+    space = trained.action_space
+    module = exportable(trained.policy, space)
+    metadata = {
+        "env": trained.config.env.id,
+        "observation_space": str(trained.observation_space),
+        "action_space": str(space),
+        "inputs": ["obs"],
+        "outputs": output_names(space),
+        "checkpoint": str(trained.checkpoint_path),
+        "checkpoint_env_steps": trained.env_steps,
+        "algo": trained.config.algo.name,
+    }
+    obs = random_observations(trained.observation_space, CHECK_BATCH)
+    if format == "torchscript":
+        export_torchscript(module, path, metadata)
+    else:
+        export_onnx(module, obs[:2], path, metadata)
+
+    expected = reference_outputs(trained.policy, space, obs)
+    difference = max_difference(expected, run_exported(path, format, obs))
+    if not difference <= ATOL:
+        raise UserError(f"the exported policy {path} differs from the checkpoint by {difference:.3g} "
+                        f"(> {ATOL}) on random observations: please report this")
+    print(f"exported {trained.checkpoint_path} ({trained.config.env.id}) as {format}: {path}")
+    print(f"inputs: obs float32 [batch, {trained.observation_space.shape[0]}]; outputs: {', '.join(metadata['outputs'])}; "
+          f"checked on {CHECK_BATCH} random observations (max difference {difference:.2g})")
+    return path

@@ -88,6 +88,10 @@ def train_command(args: list[str], debug: bool) -> None:
         if debug:
             raise
         fail(_hydra_message(exc))
+    except OSError as exc:  # Hydra could not create the run directory
+        if debug:
+            raise
+        fail(f"cannot create the run directory ({exc.filename}): {exc.strerror or exc}; pick another hydra.run.dir")
     finally:
         if previous is None:
             os.environ.pop("HYDRA_FULL_ERROR", None)

@@ -50,6 +50,16 @@ def prepare_resume(cfg: DictConfig, task_overrides: list[str]) -> tuple[TrainCon
             f"{', '.join(k.rstrip('.') + ('.*' if k.endswith('.') else '') for k in RESUMABLE)}"
         )
     payload = checkpoint.load(run_dir / "checkpoints" / "last.pt")
+    saved = OmegaConf.to_container(OmegaConf.load(run_dir / ".hydra" / "config.yaml"))
+    for section in ("env", "model", "algo"):
+        ours, theirs = saved.get(section) or {}, payload["config"].get(section) or {}
+        differs = sorted(k for k in ours if k in theirs and ours[k] != theirs[k])
+        if differs:
+            raise ConfigError(
+                f"resume={cfg.resume}: checkpoints/last.pt is from another run ({section}.{differs[0]} is "
+                f"{theirs[differs[0]]!r} in the checkpoint, {ours[differs[0]]!r} in the run's config); "
+                "put this run's own checkpoint back or start a new run"
+            )
     merged = OmegaConf.create(payload["config"])
     for override in task_overrides:
         key = _key(override)

@@ -23,7 +23,7 @@ from omegaconf import DictConfig
 
 from rlgrad import checkpoint
 from rlgrad.algos import make_algorithm
-from rlgrad.config import TrainConfig, load_config, resolve_stop_return, to_container
+from rlgrad.config import DA2CConfig, TrainConfig, load_config, resolve_stop_return, to_container
 from rlgrad.envs import make_vec_env
 from rlgrad.envs.state import get_env_state, set_env_state
 from rlgrad.errors import ConfigError, TrainingDiverged
@@ -217,8 +217,15 @@ class Trainer:
         except TrainingDiverged as exc:
             status, error = "failed", str(exc)
         except BaseException as exc:
-            status, error = "failed", f"{type(exc).__name__}: {exc}"
-            self._finish(status, error, save=False)
+            # A crash, a full disk or a second Ctrl-C: record it, keep the checkpoints as they are.
+            if isinstance(exc, KeyboardInterrupt):
+                status, error = "interrupted", "stopped at once by a second SIGINT; the last checkpoint is kept"
+            else:
+                status, error = "failed", f"{type(exc).__name__}: {exc}"
+            try:
+                self._finish(status, error, save=False)
+            except Exception as finish_exc:  # the disk may be what failed: do not hide the first error
+                log.error("could not write the summary: %s", finish_exc)
             raise
         finally:
             self._restore_signal_handlers(previous_handlers)
@@ -429,6 +436,16 @@ def train(cfg: DictConfig | TrainConfig, run_dir: str | Path | None = None, worl
         run_dir = HydraConfig.get().runtime.output_dir
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
+    saved_config = run_dir / ".hydra" / "config.yaml"
+    if not saved_config.exists():  # called without Hydra: keep the run directory complete
+        from omegaconf import OmegaConf
+
+        saved_config.parent.mkdir(exist_ok=True)
+        OmegaConf.save(OmegaConf.create(to_container(config)), saved_config)
+    if world is None and isinstance(config.algo, DA2CConfig):
+        from rlgrad.distributed import train_da2c  # launches or joins the workers, each a Trainer
+
+        return train_da2c(config, run_dir, resume_payload)
     trainer = Trainer(config, run_dir, world=world)
     try:
         return trainer.run(resume_payload)
@@ -466,6 +483,12 @@ def hydra_task(cfg: DictConfig):
         if debugging():
             raise
         fail(f"training failed: {exc}", code=EXIT_FAILED)
+    except OSError as exc:  # an unwritable output directory, a full disk
+        if debugging():
+            raise
+        where = f" ({exc.filename})" if exc.filename else ""
+        fail(f"cannot write the run directory{where}: {exc.strerror or exc}; "
+             "free space or pick another hydra.run.dir; checkpoints already written are intact", code=EXIT_FAILED)
 
 
 def _run_job(cfg: DictConfig):

@@ -1,0 +1,234 @@
+"""Exact resume, signals, SIGKILL during checkpoint writes, NaN detection, safe loading, full disks."""
+
+import csv
+import json
+import os
+import pickle
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import gymnasium as gym
+import pytest
+import torch
+from conftest import ROOT, compose_config, run_cli
+
+from rlgrad import checkpoint
+from rlgrad.errors import CheckpointError, TrainingDiverged
+from rlgrad.metrics import WALL_COLUMNS
+from rlgrad.train import train
+
+
+def learning_rows(path: Path) -> list[dict]:
+    with path.open(newline="") as f:
+        return [{k: v for k, v in row.items() if k not in WALL_COLUMNS} for row in csv.DictReader(f)]
+
+
+def summary_of(run_dir: Path) -> dict:
+    return json.loads((run_dir / "summary.json").read_text())
+
+
+RESUME_RUN = ("experiment=smoke", "progress=none", "total_steps=3000", "checkpoint.every_steps=1000",
+              "checkpoint.keep=5", "seed=7")
+
+
+@pytest.mark.parametrize("vectorization", ["vector", "sync"])
+def test_resume_from_a_checkpoint_matches_the_uninterrupted_run(tmp_path, vectorization):
+    full = tmp_path / "full"
+    train(compose_config(*RESUME_RUN, f"env.vectorization={vectorization}"), full)
+    periodic = sorted((full / "checkpoints").glob("step_*.pt"), key=lambda p: int(p.stem[5:]))
+    assert len(periodic) >= 2
+    # The same run, as if it had stopped right after its first periodic checkpoint.
+    stopped = tmp_path / "stopped"
+    shutil.copytree(full, stopped)
+    shutil.copy(periodic[0], stopped / "checkpoints" / "last.pt")
+    saved_config = (stopped / ".hydra" / "config.yaml").read_text()
+    result = run_cli("train", f"resume={stopped}")
+    assert result.returncode == 0, result.stderr
+    assert "cannot be saved" not in result.stdout + result.stderr  # the env state was restored
+    assert learning_rows(stopped / "metrics.csv") == learning_rows(full / "metrics.csv")
+    assert learning_rows(stopped / "eval.csv") == learning_rows(full / "eval.csv")
+    assert summary_of(stopped)["env_steps"] == summary_of(full)["env_steps"]
+    assert (stopped / ".hydra" / "config.yaml").read_text() == saved_config  # the run's config is untouched
+
+
+def test_resume_refuses_experiment_changes_and_allows_budget(tmp_path):
+    run_dir = tmp_path / "run"
+    train(compose_config("experiment=smoke", "progress=none", "total_steps=600"), run_dir)
+    for override in ("env=acrobot", "algo.lr=0.1", "model.hidden=[8]", "seed=5"):
+        result = run_cli("train", f"resume={run_dir}", override)
+        assert result.returncode == 2, (override, result.stderr)
+        assert "would change the experiment" in result.stderr and "Traceback" not in result.stderr
+    result = run_cli("train", f"resume={run_dir}")
+    assert result.returncode == 2 and "raise the budget" in result.stderr
+    result = run_cli("train", f"resume={run_dir}", "total_steps=1200")
+    assert result.returncode == 0, result.stderr
+    summary = summary_of(run_dir)
+    assert summary["status"] == "completed" and summary["env_steps"] >= 1200
+    steps = [int(r["step"]) for r in learning_rows(run_dir / "metrics.csv")]
+    assert steps == sorted(set(steps))  # no duplicated rows, in order
+    assert len(list(tmp_path.iterdir())) == 1  # no second run directory was made
+
+
+def test_resume_refuses_a_checkpoint_from_another_run(tmp_path):
+    cartpole, acrobot = tmp_path / "cartpole", tmp_path / "acrobot"
+    train(compose_config("experiment=smoke", "progress=none", "total_steps=600"), cartpole)
+    train(compose_config("experiment=smoke", "progress=none", "total_steps=600", "env=acrobot"), acrobot)
+    shutil.copy(acrobot / "checkpoints" / "last.pt", cartpole / "checkpoints" / "last.pt")
+    result = run_cli("train", f"resume={cartpole}", "total_steps=2000")
+    assert result.returncode == 2 and "from another run" in result.stderr and "env.id" in result.stderr
+
+
+def start_run(run_dir: Path, *overrides: str) -> subprocess.Popen:
+    env = {k: v for k, v in os.environ.items() if k != "HYDRA_FULL_ERROR"}
+    return subprocess.Popen(
+        [sys.executable, "-m", "rlgrad", "train", f"hydra.run.dir={run_dir}", "progress=none", *overrides],
+        cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
+    )
+
+
+def wait_for(predicate, timeout: float = 60.0) -> None:
+    deadline = time.monotonic() + timeout
+    while not predicate():
+        if time.monotonic() > deadline:
+            raise AssertionError("timed out waiting")
+        time.sleep(0.05)
+
+
+def metric_rows(run_dir: Path) -> int:
+    path = run_dir / "metrics.csv"
+    return len(path.read_text().splitlines()) - 1 if path.exists() else 0
+
+
+LONG_RUN = ("total_steps=400000", "log_every_steps=500", "eval.every_steps=20000", "eval.episodes=2",
+            "checkpoint.every_steps=0", "seed=11")
+
+
+@pytest.mark.parametrize("signum, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+def test_signal_saves_and_resume_continues_exactly(tmp_path, signum, code):
+    run_dir = tmp_path / "run"
+    proc = start_run(run_dir, *LONG_RUN)
+    wait_for(lambda: metric_rows(run_dir) >= 3)
+    proc.send_signal(signum)
+    _, err = proc.communicate(timeout=30)
+    assert proc.returncode == code, err
+    summary = summary_of(run_dir)
+    assert summary["status"] == "interrupted"
+    stopped_at = summary["env_steps"]
+    payload = checkpoint.load(run_dir / "checkpoints" / "last.pt")
+    assert payload["counters"]["env_steps"] == stopped_at
+
+    # Finish the run 2,000 steps later, and compare with the same run never interrupted.
+    target = stopped_at + 2000
+    result = run_cli("train", f"resume={run_dir}", f"total_steps={target}")
+    assert result.returncode == 0, result.stderr
+    reference = tmp_path / "reference"
+    train(compose_config(*LONG_RUN, "progress=none", f"total_steps={target}"), reference)
+    assert learning_rows(run_dir / "metrics.csv") == learning_rows(reference / "metrics.csv")
+    assert summary_of(run_dir)["status"] == "completed"
+
+
+def test_sigkill_during_checkpoint_writes_leaves_a_loadable_checkpoint(tmp_path):
+    # Checkpoints of a wide net every 200 steps: most of the time is spent writing them.
+    run_dir = tmp_path / "run"
+    for delay in (2.5, 3.3, 4.1):
+        proc = start_run(run_dir, "total_steps=10000000", "model.hidden=[512,512]", "checkpoint.every_steps=200",
+                         "checkpoint.keep=1", "eval.every_steps=0", "log_every_steps=200")
+        wait_for(lambda: (run_dir / "checkpoints" / "last.pt").exists())
+        time.sleep(delay - 2.0)
+        proc.kill()
+        proc.wait(timeout=10)
+        payload = checkpoint.load(run_dir / "checkpoints" / "last.pt")
+        assert payload["counters"]["env_steps"] > 0
+        shutil.rmtree(run_dir)
+
+
+class NaNRewardAfter(gym.Wrapper):
+    """Rewards turn NaN after a number of steps: a stand-in for a diverging run."""
+
+    def __init__(self, env, after: int = 700):
+        super().__init__(env)
+        self.after, self.count = after, 0
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        self.count += 1
+        return obs, float("nan") if self.count > self.after else reward, terminated, truncated, info
+
+
+def test_nan_loss_fails_the_run_naming_step_and_term(tmp_path):
+    if "tests/NaNCartPole-v0" not in gym.registry:
+        gym.register("tests/NaNCartPole-v0", entry_point=lambda **kw: NaNRewardAfter(gym.make("CartPole-v1", **kw)),
+                     max_episode_steps=500)
+    cfg = compose_config("experiment=smoke", "progress=none", "env.id=tests/NaNCartPole-v0",
+                         "env.vectorization=sync", "env.num_envs=1", "checkpoint.every_steps=300")
+    with pytest.raises(TrainingDiverged, match=r"losses/\w+ became nan at step \d+"):
+        train(cfg, tmp_path)
+    summary = summary_of(tmp_path)
+    assert summary["status"] == "failed" and "losses/" in summary["error"]
+    good = checkpoint.load(tmp_path / "checkpoints" / "last.pt")  # the last good checkpoint
+    assert all(torch.isfinite(v).all() for v in good["model"].values())
+    assert good["counters"]["env_steps"] <= 700
+
+
+class Boom:
+    def __init__(self, target: Path):
+        self.target = target
+
+    def __reduce__(self):
+        return (os.system, (f"touch {self.target}",))
+
+
+def test_malicious_checkpoint_is_refused_without_running_it(tmp_path):
+    target = tmp_path / "pwned"
+    path = tmp_path / "evil.pt"
+    torch.save({"format": 1, "model": Boom(target)}, path)
+    with pytest.raises(CheckpointError, match="refused by the safe loader"):
+        checkpoint.load(path)
+    assert not target.exists()
+    plain = tmp_path / "plain.pkl"
+    plain.write_bytes(pickle.dumps(Boom(target)))
+    with pytest.raises(CheckpointError):
+        checkpoint.load(plain)
+    assert not target.exists()
+    # The payload is real: an unsafe load runs it.
+    torch.load(path, weights_only=False)
+    assert target.exists()
+
+
+def test_truncated_and_random_files_give_one_line_errors(tmp_path):
+    run_dir = tmp_path / "run"
+    train(compose_config("experiment=smoke", "progress=none", "total_steps=600"), run_dir)
+    good = (run_dir / "checkpoints" / "last.pt").read_bytes()
+    for name, data in (("truncated.pt", good[: len(good) // 2]), ("random.pt", os.urandom(4096)), ("empty.pt", b"")):
+        path = tmp_path / name
+        path.write_bytes(data)
+        with pytest.raises(CheckpointError) as info:
+            checkpoint.load(path)
+        assert "\n" not in str(info.value) and name in str(info.value)
+    (run_dir / "checkpoints" / "last.pt").write_bytes(good[:1000])
+    result = run_cli("train", f"resume={run_dir}", "total_steps=5000")
+    assert result.returncode == 2 and "corrupt or truncated" in result.stderr
+    assert len(result.stderr.strip().splitlines()) == 1
+
+
+def test_full_disk_fails_cleanly_and_keeps_written_checkpoints(tmp_path, monkeypatch):
+    real_save = torch.save
+    calls = {"n": 0}
+
+    def flaky_save(obj, f, *args, **kwargs):
+        calls["n"] += 1
+        if calls["n"] > 2:
+            raise OSError(28, "No space left on device")
+        return real_save(obj, f, *args, **kwargs)
+
+    monkeypatch.setattr(checkpoint.torch, "save", flaky_save)
+    with pytest.raises(OSError, match="No space left"):
+        train(compose_config("experiment=smoke", "progress=none", "total_steps=3000"), tmp_path)
+    monkeypatch.setattr(checkpoint.torch, "save", real_save)
+    assert checkpoint.load(tmp_path / "checkpoints" / "last.pt")["counters"]["env_steps"] > 0
+    assert not list((tmp_path / "checkpoints").glob(".*.tmp"))  # no temp files left behind
+    assert summary_of(tmp_path)["status"] == "failed"

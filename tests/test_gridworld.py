@@ -80,10 +80,11 @@ def test_player_mode_moves_only_the_player():
 def test_registered_with_a_step_limit():
     env = gym.make("rlgrad/Gridworld-v0", mode="static")
     env.reset(seed=0)
-    for step in range(1, 51):
+    for _ in range(49):
         _, _, terminated, truncated, _ = env.step(UP)
-        assert not terminated
-    assert truncated and step == 50
+        assert not terminated and not truncated
+    _, _, terminated, truncated, _ = env.step(UP)
+    assert truncated and not terminated
 
 
 def test_rgb_render():

@@ -76,6 +76,7 @@ def train_command(args: list[str], debug: bool) -> None:
     # Hydra would print composition errors itself and exit 1; with this set it raises them to us.
     # Errors inside a job are reported by hydra_task itself (rlgrad.errors.fail).
     entry = hydra.main(version_base="1.3", config_path=str(CONFIG_DIR), config_name="train")(hydra_task)
+    _check_flags(args)
     sys.argv = ["rlgrad train", *_resume_args(args)]
     previous = os.environ.get("HYDRA_FULL_ERROR")
     os.environ["HYDRA_FULL_ERROR"] = "1"
@@ -97,6 +98,18 @@ def train_command(args: list[str], debug: bool) -> None:
             os.environ.pop("HYDRA_FULL_ERROR", None)
         else:
             os.environ["HYDRA_FULL_ERROR"] = previous
+
+
+HYDRA_FLAGS = {"-h", "--help", "--hydra-help", "--version", "-c", "--cfg", "--resolve", "-p", "--package",
+               "-r", "--run", "-m", "--multirun", "-sc", "--shell-completion", "-cp", "--config-path",
+               "-cn", "--config-name", "-cd", "--config-dir", "--experimental-rerun", "-i", "--info"}
+
+
+def _check_flags(args: list[str]) -> None:
+    for arg in args:
+        if arg.startswith("-") and arg.split("=", 1)[0] not in HYDRA_FLAGS:
+            fail(f"unknown flag '{arg}': rlgrad train takes overrides key=value and Hydra's flags "
+                 "(-m, --cfg job, --help, --info)")
 
 
 def _resume_args(args: list[str]) -> list[str]:

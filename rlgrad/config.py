@@ -66,6 +66,7 @@ class ActorCriticConfig(AlgoConfig):
     value_coef: float = 0.5
     entropy_coef: float = 0.0
     normalize_advantages: bool = False
+    reward_scale: float = 1.0  # rewards are multiplied by it for learning (logged returns stay raw)
 
 
 @dataclass
@@ -228,6 +229,7 @@ def check_values(config: TrainConfig) -> None:
         need(0 <= algo.gae_lambda <= 1, "algo.gae_lambda", algo.gae_lambda, "in [0, 1]")
         need(algo.value_coef >= 0, "algo.value_coef", algo.value_coef, ">= 0")
         need(algo.entropy_coef >= 0, "algo.entropy_coef", algo.entropy_coef, ">= 0")
+        need(algo.reward_scale > 0, "algo.reward_scale", algo.reward_scale, "> 0")
     if isinstance(algo, DA2CConfig):
         need(algo.workers >= 1, "algo.workers", algo.workers, ">= 1")
 

@@ -60,10 +60,10 @@ def explained_variance(values: Tensor, returns: Tensor, mask: Tensor | None = No
     >>> explained_variance(torch.tensor([1.0, 2.0, 3.0]), torch.tensor([1.0, 2.0, 3.0]))
     tensor(1.)
     """
-    if mask is not None:
-        keep = mask.bool()
-        values, returns = values[keep], returns[keep]
-    var_returns = returns.var(unbiased=False) if returns.numel() > 1 else returns.new_zeros(())
+    def variance(x: Tensor) -> Tensor:
+        return masked_mean((x - masked_mean(x, mask)) ** 2, mask)
+
+    var_returns = variance(returns)
     if var_returns <= 0:
         return returns.new_tensor(float("nan"))
-    return 1.0 - (returns - values).var(unbiased=False) / var_returns
+    return 1.0 - variance(returns - values) / var_returns

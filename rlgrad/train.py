@@ -93,10 +93,11 @@ def resolve_device(name: str) -> torch.device:
 
 
 def build_optimizer(cfg, params):
+    # foreach: one batched kernel per step instead of a Python loop over parameters (small nets).
     if cfg.optimizer == "rmsprop":
         # Stable-Baselines3's A2C settings (alpha 0.99, eps 1e-5).
-        return torch.optim.RMSprop(params, lr=cfg.lr, alpha=0.99, eps=1e-5)
-    return torch.optim.Adam(params, lr=cfg.lr)
+        return torch.optim.RMSprop(params, lr=cfg.lr, alpha=0.99, eps=1e-5, foreach=True)
+    return torch.optim.Adam(params, lr=cfg.lr, foreach=True)
 
 
 def write_summary(run_dir: Path, summary: dict) -> None:
@@ -134,7 +135,8 @@ class Trainer:
         self.envs = make_vec_env(config.env, config.env.num_envs)
         self.policy = PolicyNetwork(self.envs.single_observation_space, self.envs.single_action_space, config.model)
         self.policy.to(self.device)
-        self.optimizer = build_optimizer(config.algo, self.policy.parameters())
+        self.parameters = list(self.policy.parameters())
+        self.optimizer = build_optimizer(config.algo, self.parameters)
         from rlgrad.rollout import Collector
 
         self.collector = Collector(self.envs, self.policy, env_seed, self.device)
@@ -251,7 +253,7 @@ class Trainer:
         loss.backward()
         self.world.sync_gradients(self.policy)
         max_norm = cfg.algo.max_grad_norm if cfg.algo.max_grad_norm is not None else float("inf")
-        grad_norm = torch.nn.utils.clip_grad_norm_(self.policy.parameters(), max_norm)
+        grad_norm = torch.nn.utils.clip_grad_norm_(self.parameters, max_norm, foreach=True)
         values = {"loss": float(loss.detach()), **{k: float(v) for k, v in terms.items()}, "grad_norm": float(grad_norm)}
         for name, value in values.items():
             if not math.isfinite(value) and name != "explained_variance":

@@ -11,6 +11,7 @@ algo:
   value_coef: 0.5
   entropy_coef: 0.0
   normalize_advantages: false
+  reward_scale: 1.0
 
 env:
   num_envs: 16

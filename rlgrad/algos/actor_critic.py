@@ -33,7 +33,7 @@ class ActorCritic:
             last_values = self.policy.predict_values(batch.obs[T])
         next_values = torch.cat([values[1:].detach(), last_values.unsqueeze(0)])
         advantages, targets = returns.gae(
-            batch.rewards, values.detach(), next_values, batch.terminated, batch.done,
+            batch.rewards * self.cfg.reward_scale, values.detach(), next_values, batch.terminated, batch.done,
             self.cfg.gamma, self.cfg.gae_lambda,
         )
         if self.cfg.normalize_advantages:

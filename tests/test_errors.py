@@ -1,0 +1,100 @@
+"""Every user mistake: one line naming the value and the fix, exit code 2, no traceback, no fake run."""
+
+import json
+from pathlib import Path
+
+import pytest
+
+from conftest import compose_config, run_cli
+from rlgrad.cli import main
+from rlgrad.train import train
+
+BAD_TRAIN_ARGS = [
+    (["algo=ppo"], "unknown algo 'ppo': choose one of a2c"),
+    (["env=mars"], "unknown env 'mars': choose one of acrobot"),
+    (["model=transformer"], "unknown model 'transformer': choose one of actor_critic"),
+    (["algo.lrr=0.1"], "unknown config key 'algo.lrr': did you mean algo.lr"),
+    (["+algo.lrr=0.1"], "unknown config key 'algo.lrr': did you mean 'algo.lr'"),
+    (["total_step=10"], "unknown config key 'total_step': did you mean total_steps"),
+    (["algo.lr=fast"], "wrong type for algo.lr"),
+    (["seed=abc"], "wrong type for seed"),
+    (["algo.lr=0"], "algo.lr=0.0 is invalid: it must be > 0"),
+    (["algo.lr=-1e-3"], "algo.lr=-0.001 is invalid"),
+    (["algo.gamma=0"], "algo.gamma=0.0 is invalid: it must be in (0, 1]"),
+    (["algo.gamma=1.5"], "algo.gamma=1.5 is invalid"),
+    (["algo.n_steps=0"], "algo.n_steps=0 is invalid: it must be >= 1"),
+    (["env.num_envs=0"], "env.num_envs=0 is invalid: it must be >= 1"),
+    (["total_steps=-100"], "total_steps=-100 is invalid"),
+    (["algo.gae_lambda=2"], "algo.gae_lambda=2.0 is invalid: it must be in [0, 1]"),
+    (["algo.optimizer=sgd"], "algo.optimizer='sgd' is not allowed: choose one of adam, rmsprop"),
+    (["algo=reinforce", "algo.returns=mc"], "algo.returns='mc' is not allowed"),
+    (["env.id=CartPol-v1"], "unknown env.id 'CartPol-v1': did you mean CartPole-v1"),
+    (["env.id=FrozenLake-v1", "env.vectorization=sync"], "unsupported observation space Discrete(16)"),
+    (["env.id=Pendulum-v1"], "no numpy-vectorized implementation"),
+    (["stop_return=high"], "stop_return='high' is invalid: give a number, 'solved' or null"),
+    (["env.solved=null", "stop_return=solved"], "has no env.solved threshold"),
+    (["algo=reinforce", "model=actor_critic"], "algo=reinforce trains a policy-only network: use model=mlp"),
+    (["algo=a2c", "model=mlp"], "algo=a2c needs a critic: use model=actor_critic"),
+    (["resume=/definitely/not/here"], "resume=/definitely/not/here: no such directory"),
+    (["algo.lr=="], "cannot parse override 'algo.lr=='"),
+    (["--flag"], None),
+    (["device=tpu"], "device='tpu' is not allowed"),
+]
+
+
+def run_main(args: list[str], capsys) -> tuple[int, str]:
+    with pytest.raises(SystemExit) as info:
+        main(args)
+    return info.value.code, capsys.readouterr().err
+
+
+@pytest.mark.parametrize("args, expected", BAD_TRAIN_ARGS, ids=[" ".join(a) for a, _ in BAD_TRAIN_ARGS])
+def test_bad_train_input(args, expected, tmp_path, capsys):
+    run_dir = tmp_path / "run"
+    code, err = run_main(["train", *args, "experiment=smoke", f"hydra.run.dir={run_dir}"], capsys)
+    assert code == 2, err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("rlgrad: error: "), err
+    assert "Traceback" not in err
+    if expected is not None:
+        assert expected in lines[0], lines[0]
+    # Nothing that `rlgrad report` could take for a real run: no directory, or one marked failed.
+    if (run_dir / "summary.json").exists():
+        summary = json.loads((run_dir / "summary.json").read_text())
+        assert summary["status"] == "failed" and summary["error"] in lines[0]
+    else:
+        assert not (run_dir / "metrics.csv").exists()
+
+
+def test_resume_of_a_directory_that_is_not_a_run(tmp_path, capsys):
+    code, err = run_main(["train", f"resume={tmp_path}"], capsys)
+    assert code == 2 and "is not a run directory (no .hydra/config.yaml)" in err
+
+
+def test_unknown_subcommand(capsys):
+    code, err = run_main(["fit"], capsys)
+    assert code == 2 and "unknown command 'fit'" in err
+
+
+def test_unwritable_run_directory(tmp_path, capsys):
+    blocker = tmp_path / "file"
+    blocker.write_text("not a directory")
+    code, err = run_main(["train", "experiment=smoke", f"hydra.run.dir={blocker / 'run'}"], capsys)
+    assert code == 2 and "cannot create the run directory" in err and "Traceback" not in err
+
+
+def test_debug_flag_shows_the_traceback():
+    result = run_cli("train", "algo.lr=-1", "--debug", "hydra.run.dir=/tmp/rlgrad-debug-test")
+    assert result.returncode != 0 and "Traceback" in result.stderr and "ConfigError" in result.stderr
+
+
+def test_multirun_with_a_bad_value_reports_one_line(tmp_path: Path):
+    result = run_cli("train", "-m", "algo.lr=0.001,-1", "experiment=smoke", f"hydra.sweep.dir={tmp_path}")
+    assert result.returncode == 2 and "algo.lr=-1.0 is invalid" in result.stderr and "Traceback" not in result.stderr
+
+
+def test_python_api_raises_the_same_errors(tmp_path):
+    from rlgrad.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="algo.n_steps=0 is invalid"):
+        train(compose_config("algo.n_steps=0"), tmp_path)

@@ -35,7 +35,7 @@ class ModelConfig:
     activation: str = "tanh"  # tanh | relu | leaky_relu | elu | gelu
     critic: bool = True  # add a value head (actor-critic); false: policy only
     shared: bool = True  # actor and critic share the trunk; false: two separate networks
-    critic_hidden: list[int] = field(default_factory=list)  # extra layers of the critic head
+    critic_hidden: list[int] = field(default_factory=lambda: [64])  # the critic head's own layers
     critic_activation: str = "none"  # none | tanh (the book squashes V(s) with tanh)
     detach_critic: bool = False  # stop the critic's gradient at the shared trunk
     init: str = "orthogonal"  # orthogonal | default (torch's)
@@ -45,7 +45,7 @@ class ModelConfig:
 @dataclass
 class AlgoConfig:
     name: str = "a2c"
-    lr: float = 1e-3
+    lr: float = 2e-3
     gamma: float = 0.99
     optimizer: str = "adam"  # adam | rmsprop
     max_grad_norm: float | None = 0.5  # null: no clipping
@@ -62,11 +62,11 @@ class ReinforceConfig(AlgoConfig):
 @dataclass
 class ActorCriticConfig(AlgoConfig):
     n_steps: int = 5  # steps per env between updates (1: fully online)
-    gae_lambda: float = 1.0  # 1: plain n-step returns, 0: one-step TD
+    gae_lambda: float = 0.95  # 1: plain n-step returns, 0: one-step TD
     value_coef: float = 0.5
     entropy_coef: float = 0.0
     normalize_advantages: bool = False
-    reward_scale: float = 1.0  # rewards are multiplied by it for learning (logged returns stay raw)
+    reward_scale: float = 0.1  # rewards are multiplied by it for learning (logged returns stay raw)
 
 
 @dataclass

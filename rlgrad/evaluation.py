@@ -12,7 +12,7 @@ import numpy as np
 import torch
 
 from rlgrad.config import EnvConfig
-from rlgrad.envs import make_vec_env
+from rlgrad.envs import EnvActions, make_vec_env
 
 EVAL_SEED_OFFSET = 1_000_003  # keeps evaluation episodes apart from the training envs' seeds
 MAX_EVAL_ENVS = 64
@@ -39,10 +39,7 @@ class Evaluator:
         self.envs = make_vec_env(env_cfg, self.num_envs)
         self.base_seed = seed + EVAL_SEED_OFFSET
         self.device = device
-        self.discrete = hasattr(self.envs.single_action_space, "n")
-        space = self.envs.single_action_space
-        self.low = None if self.discrete else torch.as_tensor(space.low)
-        self.high = None if self.discrete else torch.as_tensor(space.high)
+        self.env_actions = EnvActions(self.envs.single_action_space)
 
     def evaluate(self, policy, deterministic: bool, index: int) -> EvalResult:
         returns: list[float] = []
@@ -56,10 +53,7 @@ class Evaluator:
             with torch.inference_mode():
                 while active.any():
                     actions = policy.act(torch.as_tensor(obs, dtype=torch.float32, device=self.device), deterministic)
-                    actions = actions.cpu()
-                    if not self.discrete:
-                        actions = torch.clamp(actions, self.low, self.high)
-                    obs, reward, terminated, truncated, _ = self.envs.step(actions.numpy())
+                    obs, reward, terminated, truncated, _ = self.envs.step(self.env_actions(actions))
                     ep_return += reward * active
                     ep_length += active
                     active &= ~(terminated | truncated)

@@ -144,7 +144,7 @@ class Progress:
 
     def update(self, step: int, episodes: int, recent_return: float, sps: float, eval_return: float | None) -> None:
         ret = "-" if recent_return is None or math.isnan(recent_return) else f"{recent_return:.1f}"
-        info = f"ep {episodes}  return {ret}  {sps:,.0f} steps/s"
+        info = f"ep {episodes}  return(100) {ret}  {sps:,.0f} steps/s"
         if eval_return is not None:
             info += f"  eval {eval_return:.1f}"
         if self.bar is not None:

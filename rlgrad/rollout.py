@@ -22,6 +22,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from rlgrad.envs import EnvActions
 from rlgrad.policies import PolicyNetwork
 
 
@@ -66,9 +67,7 @@ class Collector:
         self.device = device
         self.num_envs = envs.num_envs
         self.discrete = isinstance(envs.single_action_space, gym.spaces.Discrete)
-        space = envs.single_action_space
-        self.action_low = None if self.discrete else torch.as_tensor(space.low, dtype=torch.float32)
-        self.action_high = None if self.discrete else torch.as_tensor(space.high, dtype=torch.float32)
+        self.env_actions = EnvActions(envs.single_action_space)
         obs, _ = envs.reset(seed=seed)
         self.obs = self._to_tensor(obs)
         self.fresh = True  # envs were just reset: episode-mode collection need not reset again
@@ -104,13 +103,6 @@ class Collector:
     def _to_tensor(self, obs: np.ndarray) -> Tensor:
         # A copy: some vector envs reuse their observation buffer between steps.
         return torch.tensor(obs, dtype=torch.float32, device=self.device)
-
-    def env_actions(self, actions: Tensor) -> np.ndarray:
-        """Actions as the env takes them: Gaussian samples clipped to the bounds."""
-        actions = actions.cpu()
-        if self.discrete:
-            return actions.numpy()
-        return torch.clamp(actions, self.action_low, self.action_high).numpy()
 
     def _env_step(self, actions: Tensor, obs_out: Tensor | None = None):
         """Step the envs; the next observation is copied into ``obs_out`` when given."""

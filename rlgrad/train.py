@@ -14,6 +14,7 @@ import os
 import random
 import signal
 import time
+from collections import deque
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -147,6 +148,7 @@ class Trainer:
         self.sink: MetricSink | None = None
         self.progress: Progress | None = None
         self.signal_received: int | None = None
+        self.recent_returns: deque = deque(maxlen=100)  # the progress display's running mean
         self.started = time.monotonic()
 
     # ---- state -------------------------------------------------------------------------------
@@ -271,8 +273,9 @@ class Trainer:
         self.pending.updates += 1
         for name, value in values.items():
             self.pending.terms[name] = self.pending.terms.get(name, 0.0) + value
+        self.recent_returns.extend(returns)
         if self.progress is not None:
-            recent = float(np.mean(returns)) if returns else float("nan")
+            recent = float(np.mean(self.recent_returns)) if self.recent_returns else float("nan")
             self.progress.update(self.counters.env_steps, self.counters.episodes, recent,
                                  self._sps(), self.counters.final_eval_return)
 

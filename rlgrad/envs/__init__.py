@@ -8,6 +8,8 @@ from __future__ import annotations
 import difflib
 
 import gymnasium as gym
+import numpy as np
+import torch
 
 from rlgrad.config import EnvConfig
 from rlgrad.errors import ConfigError
@@ -77,3 +79,19 @@ def make_env(cfg: EnvConfig, render_mode: str | None = None) -> gym.Env:
     if render_mode is not None:
         kwargs["render_mode"] = render_mode
     return gym.make(cfg.id, **kwargs)
+
+
+class EnvActions:
+    """Policy actions -> what a vector env takes: Gaussian samples are clipped to the bounds
+    (the policy keeps the log-probability of the unclipped sample)."""
+
+    def __init__(self, action_space: gym.Space):
+        self.discrete = isinstance(action_space, gym.spaces.Discrete)
+        self.low = None if self.discrete else torch.as_tensor(action_space.low, dtype=torch.float32)
+        self.high = None if self.discrete else torch.as_tensor(action_space.high, dtype=torch.float32)
+
+    def __call__(self, actions: torch.Tensor) -> np.ndarray:
+        actions = actions.cpu()
+        if self.discrete:
+            return actions.numpy()
+        return torch.clamp(actions, self.low, self.high).numpy()

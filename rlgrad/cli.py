@@ -71,6 +71,7 @@ def train_command(args: list[str], debug: bool) -> None:
     from hydra.errors import HydraException
     from omegaconf.errors import OmegaConfBaseException
 
+    from rlgrad.errors import EXIT_FAILED, TrainingDiverged
     from rlgrad.train import RunInterrupted, hydra_task
 
     # Hydra would print composition errors itself and exit 1; with this set it raises them to us.
@@ -89,10 +90,16 @@ def train_command(args: list[str], debug: bool) -> None:
         if debug:
             raise
         fail(_hydra_message(exc))
+    except (UserError, TrainingDiverged) as exc:  # the first failed job of a sweep, raised after the sweep
+        if debug:
+            raise
+        fail(str(exc) if isinstance(exc, UserError) else f"training failed: {exc}",
+             code=2 if isinstance(exc, UserError) else EXIT_FAILED)
     except OSError as exc:  # Hydra could not create the run directory
         if debug:
             raise
-        fail(f"cannot create the run directory ({exc.filename}): {exc.strerror or exc}; pick another hydra.run.dir")
+        fail(f"cannot write the run directory ({exc.filename}): {exc.strerror or exc}; "
+             "free space or pick another hydra.run.dir (hydra.sweep.dir for -m)")
     finally:
         if previous is None:
             os.environ.pop("HYDRA_FULL_ERROR", None)
@@ -105,11 +112,19 @@ HYDRA_FLAGS = {"-h", "--help", "--hydra-help", "--version", "-c", "--cfg", "--re
                "-cn", "--config-name", "-cd", "--config-dir", "--experimental-rerun", "-i", "--info"}
 
 
+EXCLUSIVE_FLAGS = {"-m": "-m", "--multirun": "-m", "-c": "--cfg", "--cfg": "--cfg", "-i": "--info",
+                   "--info": "--info", "-r": "--run", "--run": "--run", "-sc": "--shell-completion",
+                   "--shell-completion": "--shell-completion"}
+
+
 def _check_flags(args: list[str]) -> None:
     for arg in args:
         if arg.startswith("-") and arg.split("=", 1)[0] not in HYDRA_FLAGS:
             fail(f"unknown flag '{arg}': rlgrad train takes overrides key=value and Hydra's flags "
                  "(-m, --cfg job, --help, --info)")
+    modes = sorted({EXCLUSIVE_FLAGS[a.split("=", 1)[0]] for a in args if a.split("=", 1)[0] in EXCLUSIVE_FLAGS})
+    if len(modes) > 1:
+        fail(f"{' and '.join(modes)} cannot be combined: give one of -m, --cfg, --info, --run")
 
 
 def _resume_args(args: list[str]) -> list[str]:

@@ -113,7 +113,7 @@ def record_video(trained, deterministic: bool, seed: int, stamp: str) -> Path:
         raise UserError("video=true needs imageio: pip install 'rlgrad[video]'") from None
     import gymnasium as gym
 
-    from rlgrad.envs import make_env
+    from rlgrad.envs import EnvActions, make_env
 
     config = trained.config
     try:
@@ -121,7 +121,7 @@ def record_video(trained, deterministic: bool, seed: int, stamp: str) -> Path:
     except (ValueError, TypeError, gym.error.Error) as exc:
         raise UserError(f"env '{config.env.id}' cannot render rgb_array frames ({exc}): run without video=true") from None
     policy, device = trained.policy, next(trained.policy.parameters()).device
-    box = isinstance(env.action_space, gym.spaces.Box)
+    to_env = EnvActions(env.action_space)  # the same clipping as training and evaluation
     fps = int(env.metadata.get("render_fps") or 30)
     directory = trained.run_dir / "videos"
     directory.mkdir(parents=True, exist_ok=True)
@@ -139,11 +139,9 @@ def record_video(trained, deterministic: bool, seed: int, stamp: str) -> Path:
             done = False
             with torch.inference_mode():
                 while not done:
-                    action = policy.act(torch.as_tensor(obs, dtype=torch.float32, device=device).unsqueeze(0),
-                                        deterministic)[0].cpu().numpy()
-                    if box:
-                        action = np.clip(action, env.action_space.low, env.action_space.high)
-                    obs, reward, terminated, truncated, _ = env.step(action if box else int(action))
+                    action = to_env(policy.act(torch.as_tensor(obs, dtype=torch.float32, device=device).unsqueeze(0),
+                                               deterministic))[0]
+                    obs, reward, terminated, truncated, _ = env.step(int(action) if to_env.discrete else action)
                     episode_return += float(reward)
                     done = terminated or truncated
                     writer.append_data(_even(env.render()))

@@ -100,8 +100,12 @@ def output_names(action_space: gym.Space) -> list[str]:
 
 
 def export_torchscript(module: nn.Module, path: Path, metadata: dict) -> None:
-    scripted = torch.jit.script(module)
-    scripted.save(str(path), _extra_files={"rlgrad.json": json.dumps(metadata)})
+    """TorchScript via ``torch.jit.script``; the metadata rides along as the extra file rlgrad.json."""
+    with warnings.catch_warnings():
+        # torch 2.10+ marks TorchScript deprecated in favour of torch.export; it still loads everywhere.
+        warnings.filterwarnings("ignore", category=DeprecationWarning, message=".*torch.jit")
+        scripted = torch.jit.script(module)
+        scripted.save(str(path), _extra_files={"rlgrad.json": json.dumps(metadata)})
 
 
 def export_onnx(module: nn.Module, example: Tensor, path: Path, metadata: dict) -> None:
@@ -123,7 +127,7 @@ def export_onnx(module: nn.Module, example: Tensor, path: Path, metadata: dict) 
                 dynamic_shapes={"obs": {0: torch.export.Dim("batch")}},
             )
     finally:
-        for logger, level in zip(loggers, levels):
+        for logger, level in zip(loggers, levels, strict=True):
             logger.setLevel(level)
     model = onnx.load(str(path))
     onnx.helper.set_model_props(model, {"rlgrad": json.dumps(metadata)})
@@ -133,7 +137,9 @@ def export_onnx(module: nn.Module, example: Tensor, path: Path, metadata: dict) 
 def run_exported(path: Path, fmt: str, obs: Tensor) -> tuple[np.ndarray, ...]:
     """Load an exported file the way a user would (no rlgrad) and run it on ``obs``."""
     if fmt == "torchscript":
-        loaded = torch.jit.load(str(path))
+        with warnings.catch_warnings():
+            warnings.filterwarnings("ignore", category=DeprecationWarning, message=".*torch.jit")
+            loaded = torch.jit.load(str(path))
         with torch.inference_mode():
             return tuple(t.numpy() for t in loaded(obs))
     import onnxruntime as ort
@@ -147,7 +153,7 @@ def max_difference(expected: tuple[Tensor, ...], actual: tuple[np.ndarray, ...])
     if len(expected) != len(actual):
         return float("inf")
     worst = 0.0
-    for e, a in zip(expected, actual):
+    for e, a in zip(expected, actual, strict=True):
         e = e.numpy()
         if e.shape != a.shape:
             return float("inf")

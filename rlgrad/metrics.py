@@ -97,7 +97,9 @@ class MetricSink:
     def log_hparams(self, hparams: dict, metrics: dict) -> None:
         if self.writer is None:
             return
-        clean = {k: v if isinstance(v, (int, float, str, bool)) else str(v) for k, v in hparams.items()}
+        # TensorBoard takes numbers, strings and bools: lists become "[64, 64]", None "null".
+        clean = {k: v if isinstance(v, (int, float, str, bool)) else "null" if v is None else str(v)
+                 for k, v in hparams.items()}
         finals = {f"hparam/{k}": float(v) for k, v in metrics.items() if _finite(v)}
         self.writer.add_hparams(clean, finals, run_name="hparams")
 

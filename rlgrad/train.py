@@ -13,6 +13,7 @@ import math
 import os
 import random
 import signal
+import sys
 import time
 from collections import deque
 from dataclasses import asdict, dataclass, field
@@ -31,6 +32,7 @@ from rlgrad.errors import ConfigError, TrainingDiverged
 from rlgrad.evaluation import Evaluator
 from rlgrad.metrics import MetricSink, Progress
 from rlgrad.policies import PolicyNetwork
+from rlgrad.rollout import Collector
 
 log = logging.getLogger("rlgrad")
 
@@ -138,8 +140,6 @@ class Trainer:
         self.policy.to(self.device)
         self.parameters = list(self.policy.parameters())
         self.optimizer = build_optimizer(config.algo, self.parameters)
-        from rlgrad.rollout import Collector
-
         self.collector = Collector(self.envs, self.policy, env_seed, self.device)
         self.algorithm = make_algorithm(config.algo, self.policy, self.collector)
         self.evaluator = Evaluator(config.env, config.eval.episodes, config.seed, self.device) if self.is_main else None
@@ -190,10 +190,11 @@ class Trainer:
         cfg = self.config
         if resume_payload is not None:
             self.load_state_dict(resume_payload)
-        else:
-            self.counters.next_log_step = cfg.log_every_steps
-            self.counters.next_eval_step = cfg.eval.every_steps
-            self.counters.next_checkpoint_step = cfg.checkpoint.every_steps
+        # The next multiple of each interval: a resumed run may have been given a new schedule.
+        steps = self.counters.env_steps
+        self.counters.next_log_step = (steps // cfg.log_every_steps + 1) * cfg.log_every_steps
+        for name, every in (("next_eval_step", cfg.eval.every_steps), ("next_checkpoint_step", cfg.checkpoint.every_steps)):
+            setattr(self.counters, name, (steps // every + 1) * every if every else 0)
         if self.is_main:
             resume_step = self.counters.env_steps if resume_payload is not None else None
             self.sink = MetricSink(self.run_dir, resume_step=resume_step)
@@ -390,8 +391,11 @@ class Trainer:
         if save:
             self._save_checkpoint(periodic=False)
         if self.sink is not None:
-            hparams = {"algo": self.config.algo.name, "env": self.config.env.id, "seed": self.config.seed,
-                       **{f"algo.{k}": v for k, v in asdict(self.config.algo).items() if k != "name"}}
+            cfg = self.config
+            hparams = {"algo": cfg.algo.name, "env": cfg.env.id, "seed": cfg.seed, "total_steps": cfg.total_steps,
+                       "env.num_envs": cfg.env.num_envs,
+                       **{f"algo.{k}": v for k, v in asdict(cfg.algo).items() if k != "name"},
+                       **{f"model.{k}": v for k, v in asdict(cfg.model).items() if k != "name"}}
             try:
                 self.sink.log_hparams(hparams, {k: summary[k] for k in ("best_eval_return", "final_eval_return")
                                                 if summary[k] is not None})
@@ -476,24 +480,33 @@ def hydra_task(cfg: DictConfig):
     User mistakes and diverged runs end here in one line and an exit code (2 and 1): raised as
     SystemExit, they pass through Hydra's job runner, which would otherwise print its own report.
     """
+    from hydra.core.hydra_config import HydraConfig
+    from hydra.types import RunMode
+
     from rlgrad.errors import EXIT_FAILED, UserError, debugging, fail
 
     try:
         return _run_job(cfg)
-    except UserError as exc:
+    except (UserError, TrainingDiverged, OSError) as exc:
         if debugging():
             raise
-        fail(str(exc))
-    except TrainingDiverged as exc:
-        if debugging():
+        if HydraConfig.get().mode == RunMode.MULTIRUN:
+            # One job of a sweep: report it and let Hydra mark it failed, so the others still run
+            # (and Optuna records a failed trial); the CLI reports the first failure at the end.
+            print(f"rlgrad: error: job {HydraConfig.get().job.num}: {_user_message(exc)}", file=sys.stderr, flush=True)
             raise
-        fail(f"training failed: {exc}", code=EXIT_FAILED)
-    except OSError as exc:  # an unwritable output directory, a full disk
-        if debugging():
-            raise
+        fail(_user_message(exc), code=2 if isinstance(exc, UserError) else EXIT_FAILED)
+
+
+def _user_message(exc: BaseException) -> str:
+    """The one line a user sees for an error that ends a job."""
+    if isinstance(exc, TrainingDiverged):
+        return f"training failed: {exc}"
+    if isinstance(exc, OSError):  # an unwritable output directory, a full disk
         where = f" ({exc.filename})" if exc.filename else ""
-        fail(f"cannot write the run directory{where}: {exc.strerror or exc}; "
-             "free space or pick another hydra.run.dir; checkpoints already written are intact", code=EXIT_FAILED)
+        return (f"cannot write the run directory{where}: {exc.strerror or exc}; "
+                "free space or pick another hydra.run.dir; checkpoints already written are intact")
+    return str(exc)
 
 
 def _run_job(cfg: DictConfig):

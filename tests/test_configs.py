@@ -3,8 +3,8 @@
 from pathlib import Path
 
 import pytest
-from conftest import CONFIG_DIR, compose_config
 
+from conftest import CONFIG_DIR, compose_config
 from rlgrad.config import load_config
 from rlgrad.train import Trainer
 

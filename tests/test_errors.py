@@ -80,7 +80,7 @@ def test_unwritable_run_directory(tmp_path, capsys):
     blocker = tmp_path / "file"
     blocker.write_text("not a directory")
     code, err = run_main(["train", "experiment=smoke", f"hydra.run.dir={blocker / 'run'}"], capsys)
-    assert code == 2 and "cannot create the run directory" in err and "Traceback" not in err
+    assert code == 2 and "cannot write the run directory" in err and "Traceback" not in err
 
 
 def test_debug_flag_shows_the_traceback():

@@ -14,8 +14,8 @@ from pathlib import Path
 import gymnasium as gym
 import pytest
 import torch
-from conftest import ROOT, compose_config, run_cli
 
+from conftest import ROOT, compose_config, run_cli
 from rlgrad import checkpoint
 from rlgrad.errors import CheckpointError, TrainingDiverged
 from rlgrad.metrics import WALL_COLUMNS

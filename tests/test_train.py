@@ -6,8 +6,8 @@ from pathlib import Path
 
 import pytest
 import torch
-from conftest import compose_config, run_cli
 
+from conftest import compose_config, run_cli
 from rlgrad.metrics import WALL_COLUMNS
 from rlgrad.train import train
 

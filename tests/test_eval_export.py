@@ -1,0 +1,151 @@
+"""``rlgrad eval`` and ``rlgrad export`` on a smoke run: determinism, the results file, the video,
+one-line errors for bad checkpoints, and exported policies that match the checkpoint."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from conftest import compose_config, run_cli
+from rlgrad import checkpoint
+from rlgrad.artifacts import load_trained_policy
+from rlgrad.errors import CheckpointError, UserError
+from rlgrad.eval_command import eval_command
+from rlgrad.export import export_run, random_observations
+from rlgrad.train import train
+
+# torch 2.10+ marks TorchScript deprecated; loading it is what a user of format=torchscript does.
+pytestmark = pytest.mark.filterwarnings("ignore:`torch.jit.load` is deprecated:DeprecationWarning")
+
+
+@pytest.fixture(scope="module")
+def run_dir(tmp_path_factory) -> Path:
+    """A CartPole smoke run (in-process: train() writes .hydra/config.yaml as the CLI does)."""
+    directory = tmp_path_factory.mktemp("eval") / "run"
+    summary = train(compose_config("experiment=smoke", "progress=none"), directory)
+    assert summary["status"] == "completed" and (directory / ".hydra" / "config.yaml").is_file()
+    return directory
+
+
+def test_deterministic_eval_twice_gives_the_same_result(run_dir, capsys):
+    first = eval_command([str(run_dir), "episodes=4", "deterministic=true", "seed=3"], debug=False)
+    second = eval_command([str(run_dir), "episodes=4", "deterministic=true", "seed=3"], debug=False)
+    out = capsys.readouterr().out
+    assert first["returns"] == second["returns"] and first["lengths"] == second["lengths"]
+    assert len(first["returns"]) == 4 and first["return_mean"] == pytest.approx(np.mean(first["returns"]))
+    assert first["checkpoint"].endswith("best.pt") and first["env"] == "CartPole-v1"
+    assert f"return: {first['return_mean']:.2f} ± {first['return_std']:.2f}" in out and "length: " in out
+    files = sorted(run_dir.glob("eval_*.json"))
+    assert len(files) >= 2
+    saved = json.loads(files[-1].read_text())
+    assert saved["returns"] == second["returns"] and saved["deterministic"] is True and saved["seed"] == 3
+
+
+def test_eval_cli_records_a_video_with_the_return_in_its_name(run_dir):
+    result = run_cli("eval", str(run_dir), "episodes=2", "checkpoint=last", "video=true", timeout=120)
+    assert result.returncode == 0, result.stderr[-2000:]
+    videos = list((run_dir / "videos").glob("last_*_return_*"))
+    assert len(videos) == 1 and videos[0].suffix in (".mp4", ".gif")
+    assert f"video: {videos[0]}" in result.stdout
+    import imageio.v2 as imageio
+
+    with imageio.get_reader(videos[0]) as reader:
+        frames = [frame for frame in reader]  # not list(reader): its len() is inf for ffmpeg streams
+    episode_return = float(videos[0].stem.rsplit("_return_", 1)[1])
+    assert len(frames) == int(episode_return) + 1  # CartPole: +1 per step, plus the reset frame
+    assert frames[0].ndim == 3 and frames[0].shape[2] == 3 and frames[0].std() > 0
+
+
+def test_video_falls_back_to_gif_without_an_mp4_encoder(run_dir, monkeypatch, capsys):
+    import rlgrad.eval_command
+
+    monkeypatch.setattr(rlgrad.eval_command, "_have_ffmpeg", lambda: False)
+    record = eval_command([str(run_dir), "episodes=1", "video=true"], debug=False)
+    video = Path(record["video"])
+    assert video.suffix == ".gif" and video.parent == run_dir / "videos" and "_return_" in video.name
+    assert video.read_bytes()[:6] == b"GIF89a"
+    assert not list(video.parent.glob(".recording_*"))  # the partial file was renamed, not left behind
+
+
+def test_bad_checkpoints_are_one_line_errors(run_dir, tmp_path):
+    with pytest.raises(UserError, match="does not exist"):
+        eval_command([str(tmp_path / "missing")], debug=False)
+    with pytest.raises(CheckpointError, match=r"checkpoint=best\|last\|PATH \(available: best.pt, last.pt"):
+        eval_command([str(run_dir), "checkpoint=step_1.pt"], debug=False)
+
+    # A checkpoint trained on another env (its config and spaces say Acrobot).
+    payload = checkpoint.load(run_dir / "checkpoints" / "best.pt")
+    payload["config"]["env"].update(id="Acrobot-v1", name="acrobot")
+    payload["spaces"] = {"observation": "Box(-28.274334, 28.274334, (6,), float32)", "action": "Discrete(3)"}
+    checkpoint.save(tmp_path / "acrobot.pt", {k: v for k, v in payload.items() if k not in ("format", "rlgrad_version")})
+    with pytest.raises(CheckpointError, match="trained on env 'Acrobot-v1', but the run is for 'CartPole-v1'"):
+        eval_command([str(run_dir), f"checkpoint={tmp_path / 'acrobot.pt'}"], debug=False)
+
+    corrupt = tmp_path / "corrupt.pt"
+    corrupt.write_bytes((run_dir / "checkpoints" / "best.pt").read_bytes()[:500])
+    result = run_cli("eval", str(run_dir), f"checkpoint={corrupt}", timeout=60)
+    assert result.returncode == 2
+    assert result.stderr.count("\n") == 1 and result.stderr.startswith("rlgrad: error: checkpoint")
+    assert "corrupt or truncated" in result.stderr
+    for args in (["episodes=0"], ["device=tpu"]):
+        with pytest.raises(UserError):
+            eval_command([str(run_dir), *args], debug=False)
+
+
+def _reference(run_dir: Path, obs: torch.Tensor):
+    """The checkpoint's own policy: argmax action and probabilities."""
+    trained = load_trained_policy(run_dir, "best")
+    with torch.inference_mode():
+        dist, _ = trained.policy(obs)
+        return dist.mode().numpy(), dist.probs.numpy()
+
+
+def test_torchscript_export_matches_the_checkpoint(run_dir, tmp_path, capsys):
+    path = export_run(run_dir, format="torchscript", out=tmp_path / "policy.pt")
+    assert "checked on 64 random observations" in capsys.readouterr().out
+    extra = {"rlgrad.json": ""}
+    loaded = torch.jit.load(str(path), _extra_files=extra)  # plain torch, no rlgrad classes
+    assert json.loads(extra["rlgrad.json"])["outputs"] == ["action", "probs"]
+    obs = random_observations(load_trained_policy(run_dir).observation_space, 100, seed=7)
+    action, probs = loaded(obs)
+    want_action, want_probs = _reference(run_dir, obs)
+    assert action.dtype == torch.int64 and np.array_equal(action.numpy(), want_action)
+    np.testing.assert_allclose(probs.detach().numpy(), want_probs, atol=1e-6)
+    assert loaded(obs[:1])[1].shape == (1, 2)  # any batch size
+
+
+def test_onnx_export_matches_the_checkpoint(run_dir, tmp_path):
+    import onnxruntime as ort
+
+    path = export_run(run_dir, format="onnx")
+    assert path == run_dir / "export" / "policy_best.onnx" and path.is_file()
+    assert not list(path.parent.glob("*.data"))  # one self-contained file
+    session = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+    assert [i.name for i in session.get_inputs()] == ["obs"]
+    assert [o.name for o in session.get_outputs()] == ["action", "probs"]
+    obs = random_observations(load_trained_policy(run_dir).observation_space, 33, seed=11)
+    action, probs = session.run(None, {"obs": obs.numpy()})
+    want_action, want_probs = _reference(run_dir, obs)
+    assert np.array_equal(action, want_action)
+    np.testing.assert_allclose(probs, want_probs, atol=1e-5)
+
+
+def test_continuous_policy_exports_its_clipped_mean(tmp_path):
+    run = tmp_path / "pendulum"
+    train(compose_config("env=pendulum", "experiment=smoke", "progress=none", "total_steps=300"), run)
+    path = export_run(run, format="torchscript", checkpoint="last")
+    trained = load_trained_policy(run, "last")
+    obs = random_observations(trained.observation_space, 50, seed=3)
+    with torch.inference_mode():
+        (action,) = torch.jit.load(str(path))(obs)
+        dist, _ = trained.policy(obs)
+    space = trained.action_space
+    np.testing.assert_allclose(action.numpy(), np.clip(dist.mean.numpy(), space.low, space.high), atol=1e-6)
+    assert action.shape == (50, 1)
+
+
+def test_export_refuses_an_unknown_format(run_dir):
+    with pytest.raises(UserError, match="format='tflite' is not supported: choose one of torchscript, onnx"):
+        export_run(run_dir, format="tflite")

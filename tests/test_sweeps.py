@@ -1,0 +1,93 @@
+"""Hydra sweeps with the plugins: joblib parallel jobs, the Optuna search, the SLURM preset, and the
+hyperparameters every run logs for TensorBoard's HParams tab."""
+
+import json
+from pathlib import Path
+
+import pytest
+import yaml
+from hydra import compose, initialize_config_dir
+
+from conftest import CONFIG_DIR, run_cli
+
+SMOKE = ("experiment=smoke", "progress=none")
+
+
+def compose_with_hydra(*overrides: str):
+    """The composed config including its ``hydra`` node (launcher, sweeper), as a run would see it."""
+    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
+        return compose(config_name="train", overrides=list(overrides), return_hydra_config=True)
+
+
+def summaries(sweep: Path) -> dict[str, dict]:
+    return {p.parent.name: json.loads(p.read_text()) for p in sorted(sweep.glob("*/summary.json"))}
+
+
+def hparams_of(run: Path) -> tuple[dict, dict]:
+    """(hyperparameters, final metrics) that TensorBoard's HParams plugin reads from a run's events."""
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+    from tensorboard.plugins.hparams import plugin_data_pb2
+
+    events = EventAccumulator(str(run / "tb" / "hparams"))
+    events.Reload()
+    content = events.PluginTagToContent("hparams")["_hparams_/session_start_info"]
+    start = plugin_data_pb2.HParamsPluginData.FromString(content).session_start_info
+    hparams = {k: v.number_value if v.HasField("number_value") else v.string_value for k, v in start.hparams.items()}
+    metrics = {tag: events.Scalars(tag)[-1].value for tag in events.Tags()["scalars"]}
+    return hparams, metrics
+
+
+def test_optuna_search_on_the_joblib_launcher_ends_with_optimization_results(tmp_path):
+    # One sweep checks both plugins: the sweeper asks for 3 trials at once, joblib runs them 2 at a time.
+    sweep = tmp_path / "optuna"
+    result = run_cli("train", "hparams_search=a2c_cartpole", *SMOKE, "hydra.sweeper.n_trials=3",
+                     "hydra.sweeper.n_jobs=3", "hydra/launcher=joblib", "hydra.launcher.n_jobs=2",
+                     f"hydra.sweep.dir={sweep}", timeout=240)
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert "Joblib.Parallel(n_jobs=2" in result.stdout + result.stderr
+    trials = summaries(sweep)
+    assert sorted(trials) == ["0", "1", "2"]
+    assert all(s["status"] == "completed" and s["env_steps"] >= 1500 for s in trials.values())
+    results = yaml.safe_load((sweep / "optimization_results.yaml").read_text())
+    assert results["name"] == "optuna"
+    assert set(results["best_params"]) == {"algo.lr", "algo.n_steps", "algo.gae_lambda", "algo.entropy_coef",
+                                           "env.num_envs"}
+    # The objective is each trial's best_eval_return (optimized_metric), maximized.
+    assert results["best_value"] == pytest.approx(max(s["best_eval_return"] for s in trials.values()))
+    assert 1e-4 <= results["best_params"]["algo.lr"] <= 3e-3
+
+    for name, summary in trials.items():
+        config = yaml.safe_load((sweep / name / ".hydra" / "config.yaml").read_text())
+        assert config["torch_threads"] == 1  # parallel jobs do not oversubscribe the cores
+        # Every run logs its hyperparameters and final metrics for TensorBoard's HParams tab.
+        hparams, metrics = hparams_of(sweep / name)
+        assert hparams["algo"] == "a2c" and hparams["seed"] == summary["seed"]
+        assert hparams["algo.lr"] == pytest.approx(config["algo"]["lr"])
+        assert hparams["algo.n_steps"] == config["algo"]["n_steps"]
+        assert metrics["hparam/best_eval_return"] == pytest.approx(summary["best_eval_return"])
+        assert metrics["hparam/final_eval_return"] == pytest.approx(summary["final_eval_return"])
+
+
+def test_hparams_search_config_sets_a_seeded_tpe_sweeper():
+    cfg = compose_with_hydra("hparams_search=a2c_cartpole")
+    sweeper = cfg.hydra.sweeper
+    assert sweeper._target_.endswith("OptunaSweeper")
+    assert sweeper.sampler._target_ == "optuna.samplers.TPESampler" and sweeper.sampler.seed is not None
+    assert sweeper.direction == "maximize" and sweeper.n_trials >= 1
+    assert cfg.optimized_metric == "best_eval_return" and cfg.hydra.mode.name == "MULTIRUN"
+    assert {"algo.lr", "algo.n_steps", "env.num_envs", "algo.gae_lambda"} <= set(sweeper.params)
+
+
+@pytest.mark.parametrize("launcher", ["submitit_slurm", "slurm"])
+def test_slurm_launcher_configs_compose(launcher):
+    cfg = compose_with_hydra(f"hydra/launcher={launcher}", "hydra.launcher.partition=cpu")
+    assert cfg.hydra.launcher._target_ == "hydra_plugins.hydra_submitit_launcher.submitit_launcher.SlurmLauncher"
+    assert cfg.hydra.launcher.partition == "cpu"
+    if launcher == "slurm":  # rlgrad's preset: one core per run, no requeue from scratch
+        assert cfg.hydra.launcher.cpus_per_task == 1 and cfg.hydra.launcher.max_num_timeout == 0
+        assert cfg.hydra.launcher.timeout_min == 240
+
+
+def test_joblib_launcher_config_composes():
+    cfg = compose_with_hydra("hydra/launcher=joblib", "hydra.launcher.n_jobs=2")
+    assert cfg.hydra.launcher.n_jobs == 2 and cfg.torch_threads == 1

@@ -1,0 +1,99 @@
+"""Rollout collection: next-step autoreset, masks, final observations, episode statistics, actions."""
+
+import gymnasium as gym
+import numpy as np
+import torch
+
+from conftest import compose_config
+from rlgrad.config import ModelConfig
+from rlgrad.envs import EnvActions
+from rlgrad.policies import PolicyNetwork
+from rlgrad.rollout import Collector
+from rlgrad.train import train
+
+
+class CountingEnv(gym.Env):
+    """obs = [10 * episode + t]; reward t + 1; terminates after 3 steps (or is cut by a time limit)."""
+
+    observation_space = gym.spaces.Box(-1e6, 1e6, (1,), dtype=np.float32)
+    action_space = gym.spaces.Discrete(2)
+
+    def __init__(self, length: int = 3):
+        self.length, self.episode, self.t = length, -1, 0
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self.episode, self.t = self.episode + 1, 0
+        return np.array([10.0 * self.episode], dtype=np.float32), {}
+
+    def step(self, action):
+        self.t += 1
+        obs = np.array([10.0 * self.episode + self.t], dtype=np.float32)
+        return obs, float(self.t), self.t >= self.length, False, {}
+
+
+def collector_for(env_fn, num_envs=1):
+    envs = gym.vector.SyncVectorEnv([env_fn] * num_envs)
+    policy = PolicyNetwork(envs.single_observation_space, envs.single_action_space, ModelConfig(hidden=[4]))
+    return Collector(envs, policy, seed=0, device=torch.device("cpu"))
+
+
+def test_autoreset_step_is_masked_and_final_observation_kept():
+    rollout = collector_for(CountingEnv).collect(8)
+    obs = rollout.obs.squeeze(-1).squeeze(-1).tolist()
+    # Episode 0: 0 -> 1 -> 2 -> 3 (final, terminated); the reset step goes 3 -> 10; episode 1 ...
+    assert obs == [0, 1, 2, 3, 10, 11, 12, 13, 20]
+    assert rollout.valid.squeeze(1).tolist() == [True, True, True, False, True, True, True, False]
+    assert rollout.terminated.squeeze(1).tolist() == [False, False, True, False, False, False, True, False]
+    assert rollout.done.squeeze(1).tolist() == rollout.terminated.squeeze(1).tolist()
+    assert rollout.rewards.squeeze(1).tolist() == [1, 2, 3, 0, 1, 2, 3, 0]
+    assert rollout.steps == 6  # the reset steps are not env steps
+    assert rollout.episodes.returns == [6.0, 6.0] and rollout.episodes.lengths == [3, 3]
+
+
+def test_truncation_keeps_the_final_observation_for_the_bootstrap():
+    rollout = collector_for(lambda: gym.wrappers.TimeLimit(CountingEnv(length=100), max_episode_steps=2)).collect(4)
+    assert rollout.obs.squeeze(-1).squeeze(-1).tolist() == [0, 1, 2, 10, 11]
+    assert rollout.done.squeeze(1).tolist() == [False, True, False, False]
+    assert rollout.terminated.squeeze(1).tolist() == [False, False, False, False]
+    assert rollout.valid.squeeze(1).tolist() == [True, True, False, True]
+
+
+def test_episodes_continue_across_rollouts():
+    collector = collector_for(CountingEnv)
+    first, second = collector.collect(2), collector.collect(2)
+    assert first.episodes.returns == [] and second.episodes.returns == [6.0]
+    assert second.obs.squeeze(-1).squeeze(-1).tolist() == [2, 3, 10]
+
+
+def test_episode_mode_collects_whole_episodes_from_fresh_resets():
+    collector = collector_for(CountingEnv, num_envs=2)
+    batch = collector.collect_episodes(3)  # rounds of 2 episodes: 4 in all
+    assert len(batch.rewards) == 4 and batch.steps == 12
+    assert [r.tolist() for r in batch.rewards] == [[1, 2, 3]] * 4
+    assert all(batch.terminated) and batch.episodes.lengths == [3, 3, 3, 3]
+    assert batch.obs[2].squeeze(-1).tolist() == [10, 11, 12]  # the second round starts from a reset
+
+
+def test_gaussian_actions_are_clipped_for_the_env_only():
+    adapter = EnvActions(gym.spaces.Box(-2.0, 2.0, (1,), dtype=np.float32))
+    raw = torch.tensor([[-5.0], [0.5], [3.0]])
+    np.testing.assert_allclose(adapter(raw), [[-2.0], [0.5], [2.0]])
+    assert raw.tolist() == [[-5.0], [0.5], [3.0]]  # the stored sample is untouched
+
+
+def learning_rows(run_dir):
+    # Everything but the wall-clock columns (sps, wall_seconds) at the end of each row.
+    return [row.rsplit(",", 2)[0] for row in (run_dir / "metrics.csv").read_text().splitlines()]
+
+
+def test_sync_and_async_vectorization_learn_identically(tmp_path):
+    for mode in ("sync", "async"):
+        summary = train(compose_config("experiment=smoke", "progress=none", f"env.vectorization={mode}"), tmp_path / mode)
+        assert summary["status"] == "completed" and summary["episodes"] > 0
+    assert learning_rows(tmp_path / "sync") == learning_rows(tmp_path / "async")
+
+
+def test_numpy_vectorized_cartpole_trains(tmp_path):
+    summary = train(compose_config("experiment=smoke", "progress=none", "env.vectorization=vector"), tmp_path)
+    assert summary["status"] == "completed" and summary["episodes"] > 0

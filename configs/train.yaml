@@ -1,6 +1,7 @@
 # rlgrad train: the defaults list's order is the override order (later entries win).
 # Every key is checked against the schemas in rlgrad/config.py right after composition.
 defaults:
+  - train_schema        # rlgrad/config.py: every key, typed, with its default
   - env: cartpole
   - model: actor_critic
   - algo: a2c          # algo configs may change the model and env.num_envs defaults

@@ -11,8 +11,9 @@ from __future__ import annotations
 import os
 import pickle
 import random
+import re
 import tempfile
-import zipfile
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -58,15 +59,21 @@ def load(path: Path | str) -> dict:
     if not path.is_file():
         raise CheckpointError(f"checkpoint '{path}' does not exist: give a .pt file or a run directory")
     try:
-        payload = torch.load(path, map_location="cpu", weights_only=True)
-    except pickle.UnpicklingError as exc:
-        first = str(exc).strip().splitlines()[0] if str(exc).strip() else "unpickling failed"
-        raise CheckpointError(
-            f"checkpoint '{path}' was refused by the safe loader (weights_only=True): {first[:200]}"
-        ) from None
-    except (RuntimeError, EOFError, zipfile.BadZipFile, ValueError, OSError) as exc:
-        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        raise CheckpointError(f"checkpoint '{path}' is corrupt or truncated ({first[:160]}): use another checkpoint") from None
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # torch warns about odd pickle protocols in random bytes
+            payload = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:  # the unpickler of random bytes raises almost anything
+        text = str(exc).strip()
+        if isinstance(exc, pickle.UnpicklingError) and "GLOBAL" in text:
+            # A pickle that names code to run (a class, a function): never executed.
+            name = re.search(r"GLOBAL ([\w.]+)", text)
+            what = f" (it wants to load {name.group(1)})" if name else ""
+            raise CheckpointError(
+                f"checkpoint '{path}' was refused by the safe loader (weights_only=True){what}: "
+                "only load checkpoints you trust, from rlgrad runs"
+            ) from None
+        first = text.splitlines()[0][:160] if text else type(exc).__name__
+        raise CheckpointError(f"checkpoint '{path}' is corrupt or truncated ({first}): use another checkpoint") from None
     if not isinstance(payload, dict) or payload.get("format") != FORMAT_VERSION or "model" not in payload:
         raise CheckpointError(f"'{path}' is not an rlgrad checkpoint (format {FORMAT_VERSION})")
     return payload

@@ -55,6 +55,10 @@ def _hydra_message(exc: BaseException) -> str:
         from rlgrad.config import suggest_key
 
         return f"unknown config key '{unknown.group(1)}': {suggest_key(unknown.group(1))}"
+    cause = exc.__cause__
+    if str(exc).startswith("Error merging override") and getattr(cause, "full_key", None):
+        first = str(cause).strip().splitlines()[0]
+        return f"wrong type for {cause.full_key}: {first}"
     if isinstance(exc, OverrideParseException):
         return f"cannot parse override '{exc.override}': write key=value, for example algo.lr=3e-4"
     lines = [line.strip() for line in str(exc).splitlines() if line.strip()]
@@ -78,7 +82,10 @@ def train_command(args: list[str], debug: bool) -> None:
     # Errors inside a job are reported by hydra_task itself (rlgrad.errors.fail).
     entry = hydra.main(version_base="1.3", config_path=str(CONFIG_DIR), config_name="train")(hydra_task)
     _check_flags(args)
-    sys.argv = ["rlgrad train", *_resume_args(args)]
+    from rlgrad.distributed import prepare_torchrun_rank
+
+    # torchrun ranks > 0 are Hydra jobs too: they must not make a run directory of their own.
+    sys.argv = ["rlgrad train", *_resume_args(args), *prepare_torchrun_rank()]
     previous = os.environ.get("HYDRA_FULL_ERROR")
     os.environ["HYDRA_FULL_ERROR"] = "1"
     try:

@@ -127,6 +127,16 @@ CHOICES = {
     "progress": ("auto", "bar", "log", "none"),
 }
 
+def register_schema() -> None:
+    """The schema as the first entry of train.yaml's defaults list: every key exists (and is typed,
+    algo aside) in the composed config, so any key can be overridden and ``--cfg job`` shows all."""
+    from hydra.core.config_store import ConfigStore
+
+    ConfigStore.instance().store(name="train_schema", node=TrainConfig)
+
+
+register_schema()
+
 SUMMARY_METRICS = ("best_eval_return", "final_eval_return", "solved_at_step", "env_steps", "wall_seconds")
 
 

@@ -18,6 +18,8 @@ BAD_TRAIN_ARGS = [
     (["total_step=10"], "unknown config key 'total_step': did you mean total_steps"),
     (["algo.lr=fast"], "wrong type for algo.lr"),
     (["seed=abc"], "wrong type for seed"),
+    (["env.num_envs=many"], "wrong type for env.num_envs"),
+    (["model.hidden=wide"], "wrong type for model.hidden"),
     (["algo.lr=0"], "algo.lr=0.0 is invalid: it must be > 0"),
     (["algo.lr=-1e-3"], "algo.lr=-0.001 is invalid"),
     (["algo.gamma=0"], "algo.gamma=0.0 is invalid: it must be in (0, 1]"),

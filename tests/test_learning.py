@@ -34,7 +34,7 @@ def test_time_limit_truncation_learns_the_infinite_horizon_value(tmp_path):
     gamma = 0.9
     config = load_config(compose_config(
         "env.id=tests/ConstantReward-v0", "env.vectorization=sync", "env.num_envs=4", "algo.n_steps=5",
-        f"algo.gamma={gamma}", "algo.lr=3e-3", "algo.optimizer=adam", "total_steps=6000", "eval.every_steps=0",
+        f"algo.gamma={gamma}", "algo.reward_scale=1.0", "algo.lr=3e-3", "algo.optimizer=adam", "total_steps=6000", "eval.every_steps=0",
         "eval.episodes=1", "checkpoint.every_steps=0", "progress=none", "model.hidden=[16]",
     ))
     trainer = Trainer(config, tmp_path)

@@ -1,0 +1,411 @@
+"""Distributed A2C on localhost with 2 processes (gloo): replica identity, W=2 == W=1 on the same data,
+world operations, faults (a raising worker, SIGKILL, Ctrl-C), torchrun, and learning in both modes."""
+
+import hashlib
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from datetime import timedelta
+from pathlib import Path
+
+import gymnasium as gym
+import pytest
+import torch
+import torch.distributed as dist
+
+from conftest import ROOT, compose_config
+from rlgrad import checkpoint
+from rlgrad.algos.actor_critic import ActorCritic
+from rlgrad.config import load_config
+from rlgrad.distributed import (
+    LocalWorld,
+    WorkerFailed,
+    WorkerGroup,
+    init_local,
+    is_secondary_torchrun_rank,
+    torchrun_rank_overrides,
+    train_da2c,
+    warn_if_oversubscribed,
+)
+from rlgrad.errors import ConfigError
+from rlgrad.policies import PolicyNetwork
+from rlgrad.rollout import EpisodeStats, Rollout
+from rlgrad.train import Trainer, build_optimizer, seed_everything
+
+SMOKE = ("algo=da2c", "experiment=smoke", "progress=none")
+
+
+def store() -> dist.TCPStore:
+    """The rendezvous the launching process holds (as rlgrad's local launcher does)."""
+    return dist.TCPStore("127.0.0.1", 0, 2, is_master=True, wait_for_workers=False, timeout=timedelta(seconds=60))
+
+
+def run_group(target, *args, nprocs=2) -> dict:
+    """Run ``target`` in ``nprocs`` spawned workers; {rank: the message it sent}.
+
+    Messages hold numpy arrays, not tensors: torch would pass a tensor's shared memory, which
+    needs the sender alive until the message is read.
+    """
+    group = WorkerGroup(target, args, nprocs)
+    group.start()
+    try:
+        return dict(group.join(timeout=60))
+    finally:
+        group.close()
+
+
+def flat_params(model) -> torch.Tensor:
+    return torch.nn.utils.parameters_to_vector(model.parameters()).detach().clone()
+
+
+def digest(t: torch.Tensor) -> str:
+    return hashlib.sha256(t.numpy().tobytes()).hexdigest()
+
+
+# ---- sync mode: one pair of gloo workers for the replica, equivalence and world-operation tests ---
+OBS_SPACE = gym.spaces.Box(-5.0, 5.0, (4,))
+ACTION_SPACE = gym.spaces.Discrete(2)
+OPTIMIZERS = ("adam", "rmsprop")
+
+
+def make_rollout(T: int = 6, N: int = 4) -> Rollout:
+    """Random transitions; each half of the envs (one per worker) has one termination and one
+    truncation, each followed by a masked autoreset step, so both halves hold equally many samples."""
+    g = torch.Generator().manual_seed(123)
+    terminated = torch.zeros(T, N, dtype=torch.bool)
+    done = torch.zeros(T, N, dtype=torch.bool)
+    valid = torch.ones(T, N, dtype=torch.bool)
+    for env in (0, N // 2):  # first env of each half terminates at t=1
+        terminated[1, env] = done[1, env] = True
+        valid[2, env] = False
+    for env in (1, N // 2 + 1):  # second env of each half is truncated at t=3
+        done[3, env] = True
+        valid[4, env] = False
+    return Rollout(
+        obs=torch.randn(T + 1, N, 4, generator=g), actions=torch.randint(0, 2, (T, N), generator=g),
+        rewards=torch.rand(T, N, generator=g), terminated=terminated, done=done, valid=valid,
+        steps=int(valid.sum()), episodes=EpisodeStats(),
+    )
+
+
+def envs_slice(batch: Rollout, start: int, stop: int) -> Rollout:
+    cols = slice(start, stop)
+    return Rollout(obs=batch.obs[:, cols], actions=batch.actions[:, cols], rewards=batch.rewards[:, cols],
+                   terminated=batch.terminated[:, cols], done=batch.done[:, cols], valid=batch.valid[:, cols],
+                   steps=int(batch.valid[:, cols].sum()), episodes=EpisodeStats())
+
+
+def update_config(optimizer: str):
+    # gae_lambda < 1 and a small clip norm: the bootstrap, the masks and the clipping all take part.
+    return load_config(compose_config(*SMOKE, f"algo.optimizer={optimizer}", "algo.gae_lambda=0.9",
+                                      "algo.entropy_coef=0.01", "algo.max_grad_norm=0.3"))
+
+
+def one_update(config, batch: Rollout, world) -> tuple[torch.Tensor, torch.Tensor]:
+    """The Trainer's update on a given batch: loss, backward, sync, clip, optimizer step."""
+    seed_everything(config.seed)
+    policy = PolicyNetwork(OBS_SPACE, ACTION_SPACE, config.model)
+    optimizer = build_optimizer(config.algo, policy.parameters())
+    loss = ActorCritic(config.algo, policy, collector=None).losses(batch)["loss"]
+    optimizer.zero_grad()
+    loss.backward()
+    world.sync_gradients(policy)
+    torch.nn.utils.clip_grad_norm_(policy.parameters(), config.algo.max_grad_norm)
+    grads = torch.cat([p.grad.flatten() for p in policy.parameters()]).clone()
+    optimizer.step()
+    return grads, flat_params(policy)
+
+
+def _gloo_worker(rank, nprocs, conn, port, train_config, run_dir, update_configs, batch):
+    world = init_local(rank, nprocs, port)
+    out = {}
+    # 1. a real sync training run
+    trainer = Trainer(train_config, Path(run_dir), world=world)
+    initial = digest(flat_params(trainer.policy))
+    first_obs = trainer.collector.obs.numpy().copy()
+    try:
+        summary = trainer.run()
+    finally:
+        trainer.close()
+    out["replica"] = {
+        "initial": initial, "final": digest(flat_params(trainer.policy)),
+        "optimizer": digest(torch.cat([s["exp_avg_sq"].flatten() for s in trainer.optimizer.state.values()])),
+        "first_obs": first_obs, "updates": summary["updates"], "env_steps": summary["env_steps"],
+    }
+    # 2. one update on this rank's half of a fixed batch
+    half = batch.rewards.shape[1] // nprocs
+    mine = envs_slice(batch, rank * half, (rank + 1) * half)
+    out["update"] = {name: tuple(t.numpy() for t in one_update(cfg, mine, world)) for name, cfg in update_configs.items()}
+    # 3. the world operations; rank 1 finishes more episodes than one exchange carries
+    episodes = 3 if rank == 0 else 45
+    returns = [float(100 * rank + i) + 0.25 for i in range(episodes)]
+    lengths = [10 * rank + i for i in range(episodes)]
+    out["ops"] = {
+        "gathered": world.gather_episodes(7 + rank, returns, lengths), "empty": world.gather_episodes(5, [], []),
+        "any": (world.any(rank == 1), world.any(False)),
+        "broadcast": (world.broadcast_flag(rank == 1), world.broadcast_flag(rank == 0)),
+    }
+    conn.send(out)
+
+
+@pytest.fixture(scope="module")
+def gloo_pair(tmp_path_factory):
+    """Two gloo workers (one spawn for three tests): {"run_dir", 0: results, 1: results}."""
+    run_dir = tmp_path_factory.mktemp("replicas")
+    train_config = load_config(compose_config(*SMOKE, "total_steps=1000", "env.num_envs=4"))
+    configs = {name: update_config(name) for name in OPTIMIZERS}
+    holder = store()
+    results = run_group(_gloo_worker, holder.port, train_config, str(run_dir), configs, make_rollout())
+    return {"run_dir": run_dir, **results}
+
+
+def test_sync_replicas_stay_identical(gloo_pair):
+    a, b = gloo_pair[0]["replica"], gloo_pair[1]["replica"]
+    assert a["updates"] == b["updates"] >= 10  # several updates
+    assert a["env_steps"] == b["env_steps"] >= 1000  # both count every worker's steps
+    assert a["initial"] == b["initial"]  # same init on every rank
+    assert (a["first_obs"] != b["first_obs"]).any()  # env seeds offset by rank: different data
+    assert a["final"] == b["final"] != a["initial"]  # bit-identical after training
+    assert a["optimizer"] == b["optimizer"]
+    run_dir = gloo_pair["run_dir"]
+    assert (run_dir / "summary.json").exists() and (run_dir / "metrics.csv").exists()  # rank 0 wrote the run
+
+
+@pytest.mark.parametrize("optimizer", OPTIMIZERS)
+def test_two_workers_compute_the_one_worker_update(gloo_pair, optimizer):
+    batch = make_rollout()
+    assert envs_slice(batch, 0, 2).steps == envs_slice(batch, 2, 4).steps
+    grads_one, params_one = one_update(update_config(optimizer), batch, LocalWorld())
+    for rank in (0, 1):
+        grads, params = (torch.from_numpy(x) for x in gloo_pair[rank]["update"][optimizer])
+        # the averaged gradient is the gradient of the mean loss over the concatenated envs
+        torch.testing.assert_close(grads, grads_one, atol=1e-6, rtol=1e-5)
+        # Adam's and RMSprop's first step is about lr * g / (|g| + eps): where g is near 0 it magnifies
+        # float rounding (up to lr / 4 eps per unit of g), so 1e-6 holds where the gradient is not tiny...
+        clear = grads_one.abs() > 1e-5
+        torch.testing.assert_close(params[clear], params_one[clear], atol=1e-6, rtol=0)
+        # ...and everywhere the two steps differ by far less than one step (lr = 1e-3)
+        torch.testing.assert_close(params, params_one, atol=1e-4, rtol=0)
+
+
+def test_world_operations(gloo_pair):
+    expected_returns = [0.25, 1.25, 2.25] + [100.25 + i for i in range(45)]
+    expected_lengths = [0, 1, 2] + [10 + i for i in range(45)]
+    for rank in (0, 1):
+        ops = gloo_pair[rank]["ops"]
+        assert ops["gathered"] == (15, expected_returns, expected_lengths)  # rank order, every episode
+        assert ops["empty"] == (10, [], [])
+        assert ops["any"] == (True, False)
+        assert ops["broadcast"] == (False, True)  # rank 0's flag everywhere
+
+
+# ---- faults ---------------------------------------------------------------------------------------
+def _raising_worker(rank, nprocs, conn, port):
+    world = init_local(rank, nprocs, port)
+    if rank == 1:
+        raise ValueError("boom in the rollout")
+    if rank == 2:
+        time.sleep(600)  # busy elsewhere, never reaching a collective: the launcher must stop it
+    world.any(False)  # waits for rank 1, which is gone
+
+
+def test_a_raising_worker_stops_the_group():
+    holder = dist.TCPStore("127.0.0.1", 0, 3, is_master=True, wait_for_workers=False)
+    group = WorkerGroup(_raising_worker, (holder.port,), 3)
+    start = time.monotonic()
+    group.start()
+    try:
+        with pytest.raises(WorkerFailed, match=r"da2c worker 1 of 3 \(pid \d+\) failed: ValueError: boom in the rollout"):
+            group.join(timeout=60)
+    finally:
+        group.close()
+    assert time.monotonic() - start < 30
+    assert all(not p.is_alive() for p in group.procs)
+
+
+def descendants(pid: int) -> list[int]:
+    """Live (non-zombie) descendants of ``pid``."""
+    try:
+        import psutil
+    except ImportError:
+        psutil = None
+    if psutil is not None:
+        try:
+            return [p.pid for p in psutil.Process(pid).children(recursive=True) if p.status() != psutil.STATUS_ZOMBIE]
+        except psutil.NoSuchProcess:
+            return []
+    parents = {}
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                fields = (entry / "stat").read_text().rsplit(")", 1)[1].split()
+            except OSError:
+                continue
+            if fields[0] != "Z":
+                parents.setdefault(int(fields[1]), []).append(int(entry.name))
+    out, todo = [], [pid]
+    while todo:
+        children = parents.get(todo.pop(), [])
+        out.extend(children)
+        todo.extend(children)
+    return out
+
+
+def alive(pid: int) -> bool:
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return False
+    return stat.rsplit(")", 1)[1].split()[0] != "Z"
+
+
+def worker_pids(parent: int) -> list[int]:
+    """The spawned workers of a run (not multiprocessing's resource tracker)."""
+    pids = []
+    for pid in descendants(parent):
+        try:
+            cmdline = Path(f"/proc/{pid}/cmdline").read_bytes()
+        except OSError:
+            continue
+        if b"spawn_main" in cmdline:
+            pids.append(pid)
+    return sorted(pids)
+
+
+def start_run(tmp_path: Path, *overrides: str) -> tuple[subprocess.Popen, Path]:
+    run_dir = tmp_path / "run"
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    env.pop("HYDRA_FULL_ERROR", None)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "rlgrad", "train", *SMOKE, "total_steps=100000000", "eval.every_steps=0",
+         "checkpoint.every_steps=2000", "env.max_episode_steps=500", f"hydra.run.dir={run_dir}", *overrides],
+        cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )
+    return proc, run_dir
+
+
+def wait_for_training(proc: subprocess.Popen, run_dir: Path, timeout: float = 60) -> list[int]:
+    """Wait until both workers are up and a periodic checkpoint exists; returns the worker pids."""
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        assert proc.poll() is None, proc.communicate()
+        pids = worker_pids(proc.pid)
+        if len(pids) == 2 and (run_dir / "checkpoints" / "last.pt").exists():
+            return pids
+        time.sleep(0.2)
+    proc.kill()
+    pytest.fail(f"the run did not start training in {timeout} s: {proc.communicate()}")
+
+
+def finish(proc: subprocess.Popen, timeout: float) -> tuple[int, str, float]:
+    start = time.monotonic()
+    try:
+        _, stderr = proc.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        pytest.fail(f"the run did not stop within {timeout} s: {proc.communicate()}")
+    return proc.returncode, stderr, time.monotonic() - start
+
+
+def assert_no_process_left(pids: list[int]) -> None:
+    end = time.monotonic() + 5
+    while any(alive(p) for p in pids) and time.monotonic() < end:
+        time.sleep(0.1)
+    assert not [p for p in pids if alive(p)]
+
+
+@pytest.mark.parametrize("mode", ["sync", "async"])
+def test_a_killed_worker_ends_the_run_with_a_clear_error(tmp_path, mode):
+    proc, run_dir = start_run(tmp_path, f"algo.mode={mode}")
+    pids = wait_for_training(proc, run_dir)
+    everything = descendants(proc.pid)
+    victim = pids[-1]
+    os.kill(victim, signal.SIGKILL)
+    code, stderr, seconds = finish(proc, timeout=30)
+    assert seconds < 30
+    assert code == 1, stderr
+    line = [entry for entry in stderr.splitlines() if entry.startswith("rlgrad: error:")]
+    assert line and f"(pid {victim}) was killed by SIGKILL" in line[0] and "da2c worker" in line[0], stderr
+    assert "Traceback" not in stderr
+    summary = json.loads((run_dir / "summary.json").read_text())
+    assert summary["status"] == "failed" and f"pid {victim}" in summary["error"]
+    assert checkpoint.load(run_dir / "checkpoints" / "last.pt")["counters"]["env_steps"] >= 2000  # still valid
+    assert_no_process_left(everything)
+
+
+@pytest.mark.parametrize("mode", ["sync", "async"])
+def test_sigint_stops_every_worker_and_saves(tmp_path, mode):
+    proc, run_dir = start_run(tmp_path, f"algo.mode={mode}")
+    wait_for_training(proc, run_dir)
+    everything = descendants(proc.pid)
+    proc.send_signal(signal.SIGINT)  # what Ctrl-C sends to the launching process
+    code, stderr, _ = finish(proc, timeout=60)
+    assert code == 130, stderr
+    assert "interrupted by SIGINT" in stderr and "Traceback" not in stderr
+    summary = json.loads((run_dir / "summary.json").read_text())
+    assert summary["status"] == "interrupted" and summary["workers"] == 2
+    payload = checkpoint.load(run_dir / "checkpoints" / "last.pt")
+    assert payload["counters"]["env_steps"] == summary["env_steps"]  # saved at the stop, not before
+    assert_no_process_left(everything)
+
+
+# ---- launching ------------------------------------------------------------------------------------
+def test_torchrun_standalone_smoke_run(tmp_path):
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    env.pop("HYDRA_FULL_ERROR", None)
+    for name in ("RANK", "WORLD_SIZE", "LOCAL_RANK", "MASTER_ADDR", "MASTER_PORT"):
+        env.pop(name, None)
+    result = subprocess.run(
+        [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc-per-node=2",
+         "-m", "rlgrad", "train", "algo=da2c", "experiment=smoke", "progress=none", "hydra.run.dir=run"],
+        cwd=tmp_path, env={**env, "PYTHONPATH": str(ROOT)}, capture_output=True, text=True, timeout=120,
+    )
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.count("run directory:") == 1  # the outcome is printed by rank 0 only
+    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert summary["status"] == "completed" and summary["workers"] == 2 and summary["env_steps"] >= 1500
+    assert (tmp_path / "run" / "metrics.csv").exists() and (tmp_path / "run" / ".hydra" / "config.yaml").exists()
+    assert [p.name for p in tmp_path.iterdir()] == ["run"]  # rank 1 made no run directory
+
+
+def test_torchrun_ranks_above_zero_get_no_run_directory():
+    assert not is_secondary_torchrun_rank({})
+    assert not is_secondary_torchrun_rank({"RANK": "0", "WORLD_SIZE": "2"})
+    assert is_secondary_torchrun_rank({"RANK": "3", "WORLD_SIZE": "4"})
+    overrides = torchrun_rank_overrides("/tmp/scratch")
+    assert "hydra.output_subdir=null" in overrides and overrides[-1] == "hydra.run.dir=/tmp/scratch"
+
+
+def test_async_is_refused_under_torchrun(tmp_path, monkeypatch):
+    monkeypatch.setenv("RANK", "0")
+    monkeypatch.setenv("WORLD_SIZE", "2")
+    config = load_config(compose_config(*SMOKE, "algo.mode=async"))
+    with pytest.raises(ConfigError, match="algo.mode=async .* torchrun"):
+        train_da2c(config, tmp_path)
+
+
+def test_config_checks_and_oversubscription_warning(caplog):
+    with pytest.raises(ConfigError, match="algo.workers"):
+        load_config(compose_config(*SMOKE, "algo.workers=0"))
+    with pytest.raises(ConfigError, match="algo.mode"):
+        load_config(compose_config(*SMOKE, "algo.mode=hogwild"))
+    assert not warn_if_oversubscribed(2, cores=2)
+    with caplog.at_level("WARNING", logger="rlgrad"):
+        assert warn_if_oversubscribed(3, cores=2)
+    assert "algo.workers=3 is more than the 2 CPU core(s)" in caplog.text
+
+
+# ---- learning -------------------------------------------------------------------------------------
+@pytest.mark.slow
+@pytest.mark.parametrize("mode", ["async", "sync"])
+def test_two_workers_learn_cartpole(tmp_path, mode):
+    from rlgrad.train import train
+
+    summary = train(compose_config("algo=da2c", f"algo.mode={mode}", "algo.workers=2", "progress=none",
+                                   "stop_return=200", "total_steps=200000", "eval.every_steps=5000",
+                                   "eval.episodes=10", "checkpoint.every_steps=0"), tmp_path)
+    assert summary["status"] == "solved", summary
+    assert summary["workers"] == 2

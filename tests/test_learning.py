@@ -65,6 +65,6 @@ def test_actor_critic_solves_cartpole(tmp_path, overrides):
 @pytest.mark.slow
 def test_a2c_gaussian_policy_improves_on_pendulum(tmp_path):
     # Random actions score about -1,200 on Pendulum-v1.
-    summary = train(compose_config("env=pendulum", "total_steps=60000", "eval.every_steps=20000",
+    summary = train(compose_config("experiment=a2c_pendulum", "total_steps=100000", "eval.every_steps=50000",
                                    "eval.episodes=5", "progress=none", "seed=0"), tmp_path)
-    assert summary["best_eval_return"] > -900, summary
+    assert summary["best_eval_return"] > -800, summary

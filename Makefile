@@ -38,6 +38,7 @@ lint: setup ## ruff
 
 bench: setup ## time-to-solve and throughput benchmarks (minutes)
 	$(BIN)/python benchmarks/time_to_solve.py
+	$(BIN)/python benchmarks/scaling.py
 
 clean: ## remove outputs and caches (keeps .venv)
 	rm -rf outputs multirun .pytest_cache .ruff_cache

@@ -141,6 +141,8 @@ class Trainer:
         self.parameters = list(self.policy.parameters())
         self.optimizer = build_optimizer(config.algo, self.parameters)
         self.collector = Collector(self.envs, self.policy, env_seed, self.device)
+        if self.world.rank:  # identical initial weights, but each worker samples its own actions
+            torch.manual_seed(config.seed + 7919 * self.world.rank)
         self.algorithm = make_algorithm(config.algo, self.policy, self.collector)
         self.evaluator = Evaluator(config.env, config.eval.episodes, config.seed, self.device) if self.is_main else None
         self.counters = Counters()
@@ -179,7 +181,7 @@ class Trainer:
         checkpoint.set_rng_state(payload["rng"])
         restored = set_env_state(self.envs, payload.get("env_state"))
         self.collector.load_state_dict(payload["collector"], env_restored=restored)
-        if not restored:
+        if payload.get("env_state") is not None and not restored:
             log.warning("env '%s' state cannot be saved: resumed episodes restart from a reset", self.config.env.id)
 
     def wall_seconds(self) -> float:
@@ -199,7 +201,7 @@ class Trainer:
             resume_step = self.counters.env_steps if resume_payload is not None else None
             self.sink = MetricSink(self.run_dir, resume_step=resume_step)
             self.progress = Progress(cfg.total_steps, cfg.progress, start_step=self.counters.env_steps)
-        status, error = "completed", None
+        status, error, failure = "completed", None, None
         self._start_steps = self.counters.env_steps
         previous_handlers = self._install_signal_handlers()
         try:
@@ -220,7 +222,7 @@ class Trainer:
                 if self.counters.last_eval_step != self.counters.env_steps and self._evaluate(final=True):
                     status = "solved"
         except TrainingDiverged as exc:
-            status, error = "failed", str(exc)
+            status, error, failure = "failed", str(exc), exc
         except BaseException as exc:
             # A crash, a full disk or a second Ctrl-C: record it, keep the checkpoints as they are.
             if isinstance(exc, KeyboardInterrupt):
@@ -237,8 +239,8 @@ class Trainer:
         summary = self._finish(status, error, save=status != "failed")
         if status == "interrupted":
             raise RunInterrupted(self.signal_received or signal.SIGINT)
-        if status == "failed":
-            raise TrainingDiverged(error)
+        if failure is not None:
+            raise failure
         return summary
 
     def _advance(self, name: str, every: int) -> None:

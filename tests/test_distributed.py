@@ -132,7 +132,8 @@ def _gloo_worker(rank, nprocs, conn, port, train_config, run_dir, update_configs
         trainer.close()
     out["replica"] = {
         "initial": initial, "final": digest(flat_params(trainer.policy)),
-        "optimizer": digest(torch.cat([s["exp_avg_sq"].flatten() for s in trainer.optimizer.state.values()])),
+        "optimizer": digest(torch.cat([v.flatten().float() for state in trainer.optimizer.state.values()
+                                       for v in state.values() if torch.is_tensor(v)])),
         "first_obs": first_obs, "updates": summary["updates"], "env_steps": summary["env_steps"],
     }
     # 2. one update on this rank's half of a fixed batch
@@ -402,10 +403,11 @@ def test_config_checks_and_oversubscription_warning(caplog):
 @pytest.mark.slow
 @pytest.mark.parametrize("mode", ["async", "sync"])
 def test_two_workers_learn_cartpole(tmp_path, mode):
+    """``rlgrad train algo=da2c algo.workers=2 stop_return=475`` solves CartPole-v1."""
     from rlgrad.train import train
 
     summary = train(compose_config("algo=da2c", f"algo.mode={mode}", "algo.workers=2", "progress=none",
-                                   "stop_return=200", "total_steps=200000", "eval.every_steps=5000",
-                                   "eval.episodes=10", "checkpoint.every_steps=0"), tmp_path)
+                                   "stop_return=475", "total_steps=200000", "eval.every_steps=5000",
+                                   "eval.episodes=20", "checkpoint.every_steps=0"), tmp_path)
     assert summary["status"] == "solved", summary
     assert summary["workers"] == 2

@@ -7,6 +7,7 @@ directory and how gradients and episode statistics are combined across processes
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import math
@@ -466,6 +467,8 @@ def train(cfg: DictConfig | TrainConfig, run_dir: str | Path | None = None, worl
 
 def _print_outcome(summary: dict, run_dir: Path) -> None:
     ret, std = summary["final_eval_return"], summary["final_eval_std"]
+    with contextlib.suppress(ValueError):  # shown relative to the working directory when inside it
+        run_dir = run_dir.resolve().relative_to(Path.cwd().resolve())
     outcome = f"{summary['status']}"
     if summary["solved_at_step"] is not None:
         outcome += f" at step {summary['solved_at_step']:,} ({summary['solved_at_seconds']:.1f} s)"

@@ -66,7 +66,9 @@ class MetricSink:
         if tensorboard:
             from torch.utils.tensorboard import SummaryWriter  # slow import: only where it is used
 
-            self.writer = SummaryWriter(str(self.run_dir / "tb"), purge_step=resume_step)
+            # Events logged after the checkpoint (step > resume_step) are dropped, as the CSV rows are.
+            purge_step = None if resume_step is None else resume_step + 1
+            self.writer = SummaryWriter(str(self.run_dir / "tb"), purge_step=purge_step)
 
     def _append(self, path: Path, header: list[str], row: dict) -> None:
         new = not path.exists()

@@ -53,6 +53,16 @@ def test_resume_from_a_checkpoint_matches_the_uninterrupted_run(tmp_path, vector
     assert learning_rows(stopped / "eval.csv") == learning_rows(full / "eval.csv")
     assert summary_of(stopped)["env_steps"] == summary_of(full)["env_steps"]
     assert (stopped / ".hydra" / "config.yaml").read_text() == saved_config  # the run's config is untouched
+    # TensorBoard continues at the checkpoint's step: the same points as the run left alone.
+    assert tensorboard_points(stopped, "losses/policy_loss") == tensorboard_points(full, "losses/policy_loss")
+
+
+def tensorboard_points(run_dir: Path, tag: str) -> list[tuple[int, float]]:
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    events = EventAccumulator(str(run_dir / "tb"))
+    events.Reload()
+    return [(e.step, round(e.value, 5)) for e in events.Scalars(tag)]
 
 
 def test_resume_refuses_experiment_changes_and_allows_budget(tmp_path):
@@ -232,3 +242,29 @@ def test_full_disk_fails_cleanly_and_keeps_written_checkpoints(tmp_path, monkeyp
     assert checkpoint.load(tmp_path / "checkpoints" / "last.pt")["counters"]["env_steps"] > 0
     assert not list((tmp_path / "checkpoints").glob(".*.tmp"))  # no temp files left behind
     assert summary_of(tmp_path)["status"] == "failed"
+
+
+def test_second_sigint_stops_at_once(tmp_path, monkeypatch):
+    from rlgrad.config import load_config
+    from rlgrad.train import Trainer
+
+    trainer = Trainer(load_config(compose_config("experiment=smoke", "progress=none", "total_steps=100000")), tmp_path)
+    collect, calls = trainer.algorithm.collect, {"n": 0}
+
+    def collect_then_ctrl_c_twice():
+        calls["n"] += 1
+        if calls["n"] == 50:
+            os.kill(os.getpid(), signal.SIGINT)  # the first: finish the update, then save
+            os.kill(os.getpid(), signal.SIGINT)  # the second, before the update ends: stop now
+        return collect()
+
+    monkeypatch.setattr(trainer.algorithm, "collect", collect_then_ctrl_c_twice)
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            trainer.run()
+    finally:
+        trainer.close()
+    summary = summary_of(tmp_path)
+    assert summary["status"] == "interrupted" and "second SIGINT" in summary["error"]
+    assert calls["n"] == 50  # no further update ran
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # handlers restored

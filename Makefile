@@ -31,7 +31,7 @@ test-fast: setup ## the test suite without the slow learning checks
 	$(BIN)/python -m pytest -m "not slow"
 
 smoke: setup ## a few-second run of every algorithm
-	for algo in reinforce a2c nstep; do $(BIN)/rlgrad train algo=$$algo experiment=smoke || exit 1; done
+	for algo in reinforce a2c nstep da2c; do $(BIN)/rlgrad train algo=$$algo experiment=smoke || exit 1; done
 
 lint: setup ## ruff
 	$(BIN)/ruff check rlgrad tests benchmarks

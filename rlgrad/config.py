@@ -218,7 +218,7 @@ def check_values(config: TrainConfig) -> None:
     """Range and choice checks that types alone cannot express."""
     for key, allowed in CHOICES.items():
         value = _get(config, key)
-        if value is not None and not (key.startswith("algo.") and not hasattr(config.algo, key[5:])):
+        if value is not None:  # None: a key this algorithm does not have
             if value not in allowed:
                 raise ConfigError(f"{key}={value!r} is not allowed: choose one of {', '.join(allowed)}")
 

@@ -85,8 +85,8 @@ def test_unwritable_run_directory(tmp_path, capsys):
     assert code == 2 and "cannot write the run directory" in err and "Traceback" not in err
 
 
-def test_debug_flag_shows_the_traceback():
-    result = run_cli("train", "algo.lr=-1", "--debug", "hydra.run.dir=/tmp/rlgrad-debug-test")
+def test_debug_flag_shows_the_traceback(tmp_path):
+    result = run_cli("train", "algo.lr=-1", "--debug", f"hydra.run.dir={tmp_path / 'run'}")
     assert result.returncode != 0 and "Traceback" in result.stderr and "ConfigError" in result.stderr
 
 

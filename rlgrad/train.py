@@ -67,9 +67,6 @@ class Counters:
     solved_at_step: int | None = None
     solved_at_episode: int | None = None
     solved_at_seconds: float | None = None
-    next_log_step: int = 0
-    next_eval_step: int = 0
-    next_checkpoint_step: int = 0
 
 
 @dataclass
@@ -193,11 +190,12 @@ class Trainer:
         cfg = self.config
         if resume_payload is not None:
             self.load_state_dict(resume_payload)
-        # The next multiple of each interval: a resumed run may have been given a new schedule.
-        steps = self.counters.env_steps
-        self.counters.next_log_step = (steps // cfg.log_every_steps + 1) * cfg.log_every_steps
-        for name, every in (("next_eval_step", cfg.eval.every_steps), ("next_checkpoint_step", cfg.checkpoint.every_steps)):
-            setattr(self.counters, name, (steps // every + 1) * every if every else 0)
+        # Derived from the step count, not saved: a resumed run may have been given a new schedule.
+        self.intervals = {"log": cfg.log_every_steps, "eval": cfg.eval.every_steps,
+                          "checkpoint": cfg.checkpoint.every_steps}
+        self.next_step = {}
+        for name in self.intervals:
+            self._advance(name)
         if self.is_main:
             resume_step = self.counters.env_steps if resume_payload is not None else None
             self.sink = MetricSink(self.run_dir, resume_step=resume_step)
@@ -208,13 +206,13 @@ class Trainer:
         try:
             while self.counters.env_steps < cfg.total_steps:
                 self._update()
-                if self.is_main and self.counters.env_steps >= self.counters.next_log_step:
+                if self.is_main and self._due("log"):
                     self._log_row()
-                if self._evaluation_due() and self._evaluate():
+                if self._due("eval") and self._evaluate():
                     status = "solved"
                     break
-                if cfg.checkpoint.every_steps and self.counters.env_steps >= self.counters.next_checkpoint_step:
-                    self._advance("next_checkpoint_step", cfg.checkpoint.every_steps)
+                if self._due("checkpoint"):
+                    self._advance("checkpoint")
                     self._save_checkpoint(periodic=True)
                 if self.world.any(self.signal_received is not None):
                     status = "interrupted"
@@ -244,11 +242,13 @@ class Trainer:
             raise failure
         return summary
 
-    def _advance(self, name: str, every: int) -> None:
-        next_step = getattr(self.counters, name)
-        while next_step <= self.counters.env_steps:
-            next_step += every
-        setattr(self.counters, name, next_step)
+    def _advance(self, name: str) -> None:
+        """Schedule ``name`` (log, eval, checkpoint) at the next multiple of its interval."""
+        every = self.intervals[name]
+        self.next_step[name] = (self.counters.env_steps // every + 1) * every if every else None
+
+    def _due(self, name: str) -> bool:
+        return self.next_step[name] is not None and self.counters.env_steps >= self.next_step[name]
 
     def _update(self) -> None:
         cfg = self.config
@@ -289,7 +289,7 @@ class Trainer:
         return steps / elapsed if elapsed > 0 else 0.0
 
     def _log_row(self) -> None:
-        self._advance("next_log_step", self.config.log_every_steps)
+        self._advance("log")
         pending = self.pending
         row = {
             "step": self.counters.env_steps,
@@ -305,14 +305,10 @@ class Trainer:
         self.sink.log(row)
         self.pending = Pending()
 
-    def _evaluation_due(self) -> bool:
-        every = self.config.eval.every_steps
-        return bool(every) and self.counters.env_steps >= self.counters.next_eval_step
-
     def _evaluate(self, final: bool = False) -> bool:
         """Evaluate on rank 0, tell every rank whether the run is solved."""
         if not final:
-            self._advance("next_eval_step", self.config.eval.every_steps)
+            self._advance("eval")
         solved = False
         self.counters.last_eval_step = self.counters.env_steps
         if self.is_main:

@@ -1,3 +1,22 @@
-"""rlgrad: a command-line experiment runner for policy-gradient reinforcement learning."""
+"""rlgrad: a command-line experiment runner for policy-gradient reinforcement learning.
+
+Importing rlgrad registers its built-in envs with gymnasium, so ``gym.make("rlgrad/Gridworld-v0")``
+works in any script that imported rlgrad.
+"""
 
 __version__ = "0.1.0"
+
+BUILTIN_ENVS = {
+    "rlgrad/Gridworld-v0": {"entry_point": "rlgrad.envs.gridworld:GridworldEnv", "max_episode_steps": 50},
+}
+
+
+def register_envs() -> None:
+    import gymnasium as gym
+
+    for env_id, spec in BUILTIN_ENVS.items():
+        if env_id not in gym.registry:
+            gym.register(id=env_id, **spec)
+
+
+register_envs()

@@ -15,12 +15,16 @@ from pathlib import Path
 
 import gymnasium as gym
 import torch
+from omegaconf import OmegaConf
 
 from rlgrad import checkpoint as ckpt
+from rlgrad.build import build_policy
 from rlgrad.config import TrainConfig, load_config
+from rlgrad.envs import env_spaces
 from rlgrad.errors import CheckpointError, ConfigError, UserError
+from rlgrad.rundir import CONFIG as RUN_CONFIG
+from rlgrad.rundir import is_run_dir
 
-RUN_CONFIG = Path(".hydra") / "config.yaml"
 CHECKPOINT_NAMES = ("best", "last")
 
 
@@ -40,10 +44,6 @@ class TrainedPolicy:
     def checkpoint_label(self) -> str:
         """``best``, ``last``, ``step_1000``...: the checkpoint's file stem, for file names."""
         return self.checkpoint_path.stem
-
-
-def is_run_dir(path: Path) -> bool:
-    return (Path(path) / RUN_CONFIG).is_file()
 
 
 def resolve_checkpoint(target: str | Path, checkpoint: str = "best") -> tuple[Path, Path]:
@@ -79,8 +79,6 @@ def resolve_checkpoint(target: str | Path, checkpoint: str = "best") -> tuple[Pa
 
 def run_config(run_dir: Path, payload: dict) -> TrainConfig:
     """The run's saved config; a bare checkpoint outside a run directory brings its own."""
-    from omegaconf import OmegaConf
-
     path = Path(run_dir) / RUN_CONFIG
     try:
         if path.is_file():
@@ -110,32 +108,19 @@ def check_compatible(payload: dict, config: TrainConfig, observation_space: gym.
             )
 
 
-def env_spaces(config: TrainConfig) -> tuple[gym.Space, gym.Space]:
-    """The single-env observation and action spaces of the run's env, as training saw them."""
-    from rlgrad.envs import make_vec_env
-
-    envs = make_vec_env(config.env, 1)
-    try:
-        return envs.single_observation_space, envs.single_action_space
-    finally:
-        envs.close()
-
-
 def load_trained_policy(target: str | Path, checkpoint: str = "best", device: str | torch.device = "cpu") -> TrainedPolicy:
     """Load ``checkpoint`` of the run at ``target`` and rebuild its policy (see the module docstring)."""
-    from rlgrad.policies import PolicyNetwork
-
     run_dir, path = resolve_checkpoint(target, checkpoint)
     payload = ckpt.load(path)
     config = run_config(run_dir, payload)
-    observation_space, action_space = env_spaces(config)
+    observation_space, action_space = env_spaces(config.env)
     check_compatible(payload, config, observation_space, action_space, path)
     try:
         # The checkpoint's model config describes the saved weights, whatever the run config says.
         model_cfg = load_config(payload["config"]).model if payload.get("config") else config.model
     except ConfigError as exc:
         raise CheckpointError(f"checkpoint '{path}' holds an invalid config: {exc}") from None
-    policy = PolicyNetwork(observation_space, action_space, model_cfg)
+    policy = build_policy(model_cfg, observation_space, action_space)
     try:
         policy.load_state_dict(payload["model"])
     except (RuntimeError, KeyError, TypeError) as exc:

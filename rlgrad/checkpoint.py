@@ -1,9 +1,8 @@
-"""Atomic checkpoint writes and safe loads.
+"""Checkpoints: atomic saves, safe loads, RNG states, and the rotation of periodic files.
 
-A checkpoint is written to a temporary file in the same directory, fsynced, then moved over the
-old one with ``os.replace``: a crash or SIGKILL at any moment leaves either the old or the new
-file, never a torn one. Loads always use ``torch.load(weights_only=True)``, so a crafted pickle
-cannot run code; every failure is a one-line :class:`CheckpointError`.
+Every write goes through :func:`rlgrad.atomic.atomic_write`, so a crash or SIGKILL at any moment
+leaves the previous checkpoint loadable. Loads always use ``torch.load(weights_only=True)``, so a
+crafted pickle cannot run code; every failure is a one-line :class:`CheckpointError`.
 """
 
 from __future__ import annotations
@@ -12,7 +11,6 @@ import os
 import pickle
 import random
 import re
-import tempfile
 import warnings
 from pathlib import Path
 
@@ -20,33 +18,11 @@ import numpy as np
 import torch
 
 from rlgrad import __version__
+from rlgrad.atomic import atomic_write, remove_stale_temp_files
 from rlgrad.errors import CheckpointError
+from rlgrad.rundir import BEST, LAST
 
 FORMAT_VERSION = 1
-_UMASK = os.umask(0)
-os.umask(_UMASK)
-
-
-def atomic_write(path: Path, write) -> None:
-    """``write(file_object)`` into a temp file beside ``path``, fsync, then rename over it."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        os.chmod(tmp, 0o666 & ~_UMASK)  # mkstemp makes 0600 files; give them the usual mode
-        with os.fdopen(fd, "wb") as f:
-            write(f)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    dir_fd = os.open(path.parent, os.O_RDONLY)
-    try:
-        os.fsync(dir_fd)
-    finally:
-        os.close(dir_fd)
 
 
 def save(path: Path, payload: dict) -> None:
@@ -77,6 +53,43 @@ def load(path: Path | str) -> dict:
     if not isinstance(payload, dict) or payload.get("format") != FORMAT_VERSION or "model" not in payload:
         raise CheckpointError(f"'{path}' is not an rlgrad checkpoint (format {FORMAT_VERSION})")
     return payload
+
+
+class CheckpointRotation:
+    """``checkpoints/``: ``last.pt``, ``best.pt`` and the newest ``keep`` periodic ``step_<n>.pt``.
+
+    A periodic file is written once and ``last.pt`` becomes a hard link to it (atomically), so a
+    periodic checkpoint costs one write, not two.
+    """
+
+    def __init__(self, directory: Path, keep: int):
+        self.directory = Path(directory)
+        self.keep = keep
+        if self.directory.is_dir():
+            remove_stale_temp_files(self.directory)  # left by a process killed inside a write
+
+    def save_last(self, payload: dict) -> None:
+        save(self.directory / LAST, payload)
+
+    def save_best(self, payload: dict) -> None:
+        save(self.directory / BEST, payload)
+
+    def save_periodic(self, step: int, payload: dict) -> None:
+        if not self.keep:
+            self.save_last(payload)
+            return
+        step_file = self.directory / f"step_{step}.pt"
+        save(step_file, payload)
+        link = self.directory / ".last.pt.link"
+        link.unlink(missing_ok=True)
+        try:
+            os.link(step_file, link)
+            os.replace(link, self.directory / LAST)
+        except OSError:  # a filesystem without hard links
+            self.save_last(payload)
+        periodic = sorted(self.directory.glob("step_*.pt"), key=lambda p: int(p.stem.split("_")[1]))
+        for old in periodic[:-self.keep]:
+            old.unlink(missing_ok=True)
 
 
 def rng_state() -> dict:

@@ -1,26 +1,37 @@
-"""Typed config schemas and value checks.
+"""Typed config schemas, the one source of defaults, and value checks.
 
-Hydra composes ``configs/train.yaml``; :func:`load_config` then merges the result into these
-dataclasses (unknown keys and wrong types fail here) and checks the values (ranges, choices).
-Every failure is a :class:`ConfigError` with one line naming the key, the bad value and the fix.
+The dataclasses below hold the default of every key (one comment per field says what it means).
+A YAML option file under ``rlgrad/configs/`` (``algo/nstep.yaml``, ``env/acrobot.yaml``...) states
+only what choosing that option changes. Hydra composes ``train.yaml``'s defaults list; the schema
+is its first entry, so every key exists in the composed config and can be overridden.
+
+- :func:`compose_config` composes the packaged configs with Hydra overrides, as ``rlgrad train``
+  does; :func:`load_config` validates the result (or a plain mapping, completed from the packaged
+  configs exactly as the CLI would complete it) into typed dataclasses.
+- Every failure is a :class:`ConfigError` with one line naming the key, the bad value and the fix.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import difflib
+from collections.abc import Mapping
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import MISSING, DictConfig, OmegaConf
 from omegaconf.errors import ConfigKeyError, OmegaConfBaseException, ValidationError
 
 from rlgrad.errors import ConfigError
 
+CONFIG_DIR = Path(__file__).resolve().parent / "configs"
+
 
 @dataclass
 class EnvConfig:
-    name: str = "cartpole"  # short name used in the run directory
-    id: str = "CartPole-v1"  # any registered gymnasium id
+    id: str = MISSING  # any registered gymnasium id (an env option sets it)
+    name: str = MISSING  # short name used in the run directory
     num_envs: int = 16  # parallel copies stepped together (one batched forward per step)
     vectorization: str = "sync"  # sync | async | vector (the env's own numpy-vectorized version)
     max_episode_steps: int | None = None  # time limit; null keeps the env's registered limit
@@ -44,16 +55,19 @@ class ModelConfig:
 
 @dataclass
 class AlgoConfig:
-    name: str = "a2c"
+    name: str = MISSING  # reinforce | a2c | nstep | da2c
     lr: float = 2e-3
     gamma: float = 0.99
-    optimizer: str = "adam"  # adam | rmsprop
+    optimizer: str = "rmsprop"  # adam | rmsprop (alpha 0.99, eps 1e-5: Stable-Baselines3's A2C)
     max_grad_norm: float | None = 0.5  # null: no clipping
 
 
 @dataclass
 class ReinforceConfig(AlgoConfig):
-    name: str = "reinforce"
+    # The book's CartPole settings.
+    lr: float = 0.0009
+    optimizer: str = "adam"
+    max_grad_norm: float | None = None
     episodes_per_update: int = 1
     returns: str = "reward_to_go"  # reward_to_go | book
     normalize_returns: bool = False  # standardize G_t over the update's batch
@@ -71,9 +85,11 @@ class ActorCriticConfig(AlgoConfig):
 
 @dataclass
 class DA2CConfig(ActorCriticConfig):
-    name: str = "da2c"
-    workers: int = 2
-    mode: str = "sync"  # sync (all-reduce gradients) | async (shared model, Hogwild)
+    """``algo=da2c``: A2C with a parallel layout. ``algo.workers`` / ``algo.mode`` are the first
+    version's names of ``parallel.workers`` / ``parallel.mode``, kept so its commands still work."""
+
+    workers: int | None = None  # alias of parallel.workers
+    mode: str | None = None  # alias of parallel.mode
 
 
 ALGO_SCHEMAS = {
@@ -82,6 +98,16 @@ ALGO_SCHEMAS = {
     "nstep": ActorCriticConfig,
     "da2c": DA2CConfig,
 }
+
+
+# The algorithm schemas as the algo option files name them (configs/algo/*.yaml).
+ALGO_SCHEMA_NODES = {"reinforce": ReinforceConfig, "actor_critic": ActorCriticConfig, "da2c": DA2CConfig}
+
+
+@dataclass
+class ParallelConfig:
+    mode: str = "none"  # none (one process) | sync (averaged gradients) | async (Hogwild, shared model)
+    workers: int = 1  # learning processes, each with env.num_envs envs; torchrun's world size wins
 
 
 @dataclass
@@ -102,10 +128,11 @@ class TrainConfig:
     algo: Any = None  # one of ALGO_SCHEMAS, picked by algo.name
     env: EnvConfig = field(default_factory=EnvConfig)
     model: ModelConfig = field(default_factory=ModelConfig)
+    parallel: ParallelConfig = field(default_factory=ParallelConfig)
     eval: EvalConfig = field(default_factory=EvalConfig)
     checkpoint: CheckpointConfig = field(default_factory=CheckpointConfig)
-    seed: int = 0
-    total_steps: int = 200_000
+    seed: int = 0  # seeds python, numpy, torch and the envs (0 is a valid seed)
+    total_steps: int = 500_000  # budget in env steps (all workers together)
     stop_return: Any = None  # a number, "solved" (env.solved) or null (never stop early)
     log_every_steps: int = 2000  # env steps between rows of metrics.csv
     torch_threads: int = 1  # small nets run fastest on one thread; also keeps sweeps from oversubscribing
@@ -116,28 +143,132 @@ class TrainConfig:
 
 
 CHOICES = {
+    "algo.mode": ("none", "sync", "async"),  # algo=da2c's alias of parallel.mode: named as the user wrote it
     "env.vectorization": ("sync", "async", "vector"),
     "model.activation": ("tanh", "relu", "leaky_relu", "elu", "gelu"),
     "model.critic_activation": ("none", "tanh"),
     "model.init": ("orthogonal", "default"),
     "algo.optimizer": ("adam", "rmsprop"),
     "algo.returns": ("reward_to_go", "book"),
-    "algo.mode": ("sync", "async"),
+    "parallel.mode": ("none", "sync", "async"),
     "device": ("cpu", "cuda", "auto"),
     "progress": ("auto", "bar", "log", "none"),
 }
+SUMMARY_METRICS = ("best_eval_return", "final_eval_return", "solved_at_step", "env_steps", "wall_seconds")
+# Config groups whose option a plain mapping names through one of its keys (load_config).
+GROUP_KEYS = {"algo": "name", "env": "name", "model": "name", "parallel": "mode"}
+
 
 def register_schema() -> None:
-    """The schema as the first entry of train.yaml's defaults list: every key exists (and is typed,
-    algo aside) in the composed config, so any key can be overridden and ``--cfg job`` shows all."""
+    """The schema as the first entry of train.yaml's defaults list, and each algorithm's schema as
+    the first entry of its option file (``/schema/algo/<kind>@algo``): every key exists, typed, in
+    the composed config, so any key can be overridden and ``--cfg job`` shows all."""
     from hydra.core.config_store import ConfigStore
 
-    ConfigStore.instance().store(name="train_schema", node=TrainConfig)
+    store = ConfigStore.instance()
+    store.store(name="train_schema", node=TrainConfig)
+    for name, schema in ALGO_SCHEMA_NODES.items():
+        store.store(group="schema/algo", name=name, node=schema)
 
 
 register_schema()
 
-SUMMARY_METRICS = ("best_eval_return", "final_eval_return", "solved_at_step", "env_steps", "wall_seconds")
+
+# ---- composition -------------------------------------------------------------------------------
+def group_options(group: str) -> list[str]:
+    """The options of a config group: the YAML files in its directory."""
+    return sorted(p.stem for p in (CONFIG_DIR / group).glob("*.yaml"))
+
+
+def compose_config(*overrides: str) -> DictConfig:
+    """The packaged ``train.yaml`` composed with Hydra overrides, as ``rlgrad train`` composes it.
+
+    >>> compose_config("algo=nstep").algo.n_steps
+    10
+    """
+    from hydra import compose, initialize_config_dir
+    from hydra.core.global_hydra import GlobalHydra
+
+    if GlobalHydra.instance().is_initialized():  # inside a Hydra app or another compose
+        from hydra import compose as compose_now
+
+        return compose_now(config_name="train", overrides=list(overrides))
+    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
+        return compose(config_name="train", overrides=list(overrides))
+
+
+def _is_complete(node: DictConfig) -> bool:
+    """Composed configs (and the configs saved in runs) have every top-level key of the schema."""
+    return all(f.name in node for f in dataclasses.fields(TrainConfig))
+
+
+def _choices_of(node: DictConfig) -> list[str]:
+    """``group=option`` for each group a plain mapping names (``{"algo": {"name": "nstep"}}``)."""
+    choices = []
+    for group, key in GROUP_KEYS.items():
+        value = OmegaConf.select(node, f"{group}.{key}", default=None)
+        if value is None:
+            continue
+        if str(value) not in group_options(group):
+            raise ConfigError(f"unknown {group} '{value}': choose one of {', '.join(group_options(group))}")
+        choices.append(f"{group}={value}")
+    return choices
+
+
+def load_config(cfg: DictConfig | Mapping | None = None) -> TrainConfig:
+    """Validate a config and return it as typed dataclasses.
+
+    A complete config (composed by Hydra, or saved in a run) is validated as it is. A partial
+    mapping is a set of choices and values: the group options it names (``algo.name``,
+    ``env.name``, ``model.name``, ``parallel.mode``) are composed from the packaged configs, and
+    its values override the result, so it gives exactly the config of the same ``rlgrad train``
+    command.
+
+    >>> load_config({"algo": {"name": "a2c"}}).algo.optimizer
+    'rmsprop'
+    """
+    node = OmegaConf.create(dict(cfg or {})) if not isinstance(cfg, DictConfig) else cfg
+    if not _is_complete(node):
+        base = compose_config(*_choices_of(node))
+        OmegaConf.set_struct(base, False)
+        node = OmegaConf.merge(base, node)
+    return validate(node)
+
+
+def validate(cfg: DictConfig) -> TrainConfig:
+    """Merge a complete config into the schemas (unknown keys and wrong types fail) and check values."""
+    raw = cfg.copy()
+    OmegaConf.set_struct(raw, False)
+    raw.pop("hydra", None)
+    try:  # plain containers: merged into the schemas, an unknown key (even one added with +) fails
+        raw = OmegaConf.create(OmegaConf.to_container(raw, resolve=True))
+    except OmegaConfBaseException as exc:
+        raise ConfigError(f"bad config: {_one_line(exc)}") from None
+    algo_node = raw.pop("algo", None) or {}
+    algo_name = algo_node.get("name")
+    if algo_name not in ALGO_SCHEMAS:
+        raise ConfigError(f"unknown algo '{algo_name}': choose one of {', '.join(ALGO_SCHEMAS)}")
+    merged = _merge(TrainConfig, raw, "")
+    merged.algo = _merge(ALGO_SCHEMAS[algo_name], algo_node, "algo.")
+    try:
+        config: TrainConfig = OmegaConf.to_object(merged)
+    except OmegaConfBaseException as exc:
+        raise ConfigError(f"bad config: {_one_line(exc)}") from None
+    _apply_da2c_aliases(config)
+    check_values(config)
+    return config
+
+
+def _apply_da2c_aliases(config: TrainConfig) -> None:
+    algo = config.algo
+    if isinstance(algo, DA2CConfig):
+        if algo.workers is not None and algo.workers < 1:
+            raise ConfigError(f"algo.workers={algo.workers} is invalid: it must be >= 1 (for example algo.workers=2)")
+        if algo.workers is not None:
+            config.parallel.workers = algo.workers
+        if algo.mode is not None:
+            config.parallel.mode = algo.mode
+        algo.workers, algo.mode = config.parallel.workers, config.parallel.mode
 
 
 def _one_line(exc: OmegaConfBaseException, prefix: str = "") -> str:
@@ -149,7 +280,6 @@ def _one_line(exc: OmegaConfBaseException, prefix: str = "") -> str:
 
 def known_keys() -> list[str]:
     """Every dotted config key of the schemas (any algorithm's), for suggestions."""
-    import dataclasses
 
     def walk(schema: type, prefix: str) -> list[str]:
         keys = []
@@ -184,29 +314,7 @@ def _merge(schema: type, node: Any, prefix: str) -> Any:
         raise ConfigError(f"wrong type for {_one_line(exc, prefix)}") from None
 
 
-def load_config(cfg: DictConfig | dict) -> TrainConfig:
-    """Validate a composed config and return it as typed dataclasses.
-
-    >>> load_config({"algo": {"name": "a2c"}}).algo.n_steps
-    5
-    """
-    raw = OmegaConf.create(cfg) if not isinstance(cfg, DictConfig) else cfg.copy()
-    OmegaConf.set_struct(raw, False)
-    raw.pop("hydra", None)
-    algo_node = raw.pop("algo", None) or {"name": "a2c"}
-    algo_name = algo_node.get("name", "a2c")
-    if algo_name not in ALGO_SCHEMAS:
-        raise ConfigError(f"unknown algo.name '{algo_name}': choose one of {', '.join(ALGO_SCHEMAS)}")
-    merged = _merge(TrainConfig, raw, "")
-    merged.algo = _merge(ALGO_SCHEMAS[algo_name], algo_node, "algo.")
-    try:
-        config: TrainConfig = OmegaConf.to_object(merged)
-    except OmegaConfBaseException as exc:
-        raise ConfigError(f"bad config: {_one_line(exc)}") from None
-    check_values(config)
-    return config
-
-
+# ---- values ------------------------------------------------------------------------------------
 def _get(config: TrainConfig, dotted: str) -> Any:
     node: Any = config
     for part in dotted.split("."):
@@ -218,9 +326,8 @@ def check_values(config: TrainConfig) -> None:
     """Range and choice checks that types alone cannot express."""
     for key, allowed in CHOICES.items():
         value = _get(config, key)
-        if value is not None:  # None: a key this algorithm does not have
-            if value not in allowed:
-                raise ConfigError(f"{key}={value!r} is not allowed: choose one of {', '.join(allowed)}")
+        if value is not None and value not in allowed:  # None: a key this algorithm does not have
+            raise ConfigError(f"{key}={value!r} is not allowed: choose one of {', '.join(allowed)}")
 
     algo = config.algo
 
@@ -240,8 +347,12 @@ def check_values(config: TrainConfig) -> None:
         need(algo.value_coef >= 0, "algo.value_coef", algo.value_coef, ">= 0")
         need(algo.entropy_coef >= 0, "algo.entropy_coef", algo.entropy_coef, ">= 0")
         need(algo.reward_scale > 0, "algo.reward_scale", algo.reward_scale, "> 0")
-    if isinstance(algo, DA2CConfig):
-        need(algo.workers >= 1, "algo.workers", algo.workers, ">= 1")
+
+    parallel = config.parallel
+    need(parallel.workers >= 1, "parallel.workers", parallel.workers, ">= 1")
+    if parallel.mode == "none" and parallel.workers != 1:
+        raise ConfigError(f"parallel.workers={parallel.workers} needs a parallel layout: "
+                          f"add parallel=sync or parallel=async")
 
     env = config.env
     need(env.num_envs >= 1, "env.num_envs", env.num_envs, ">= 1")

@@ -1,8 +1,28 @@
-"""Errors that are the user's to fix: the CLI prints them as one line and exits with code 2."""
+"""The errors a run can end in, and the one mapping from an error to its exit code and its line.
+
+- :class:`UserError` (exit 2): a bad config value, env id, path or flag; the message names the
+  value and the fix. :class:`ConfigError`, :class:`CheckpointError` and :class:`RunDirError` are
+  the kinds of it.
+- :class:`TrainingFailed` (exit 1): the run started and could not go on: :class:`Diverged` (a loss
+  or gradient became NaN / infinite), :class:`WorkerFailed` (a worker of a parallel run raised or
+  died), :class:`PeerLost` (a collective failed because another worker stopped: a consequence,
+  never reported as the cause). An ``OSError`` during a run (a full disk) is reported the same way.
+- :class:`RunInterrupted` (exit 130 / 143): SIGINT or SIGTERM; the run saved a checkpoint.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import sys
+
+EXIT_FAILED = 1
+EXIT_USER_ERROR = 2
+SIGNAL_EXIT_CODES = {signal.SIGINT: 130, signal.SIGTERM: 143}
 
 
 class UserError(Exception):
-    """A bad config value, env id, path or flag. The message names the value and the fix."""
+    """A mistake that is the user's to fix: exit code 2."""
 
 
 class ConfigError(UserError):
@@ -13,24 +33,64 @@ class CheckpointError(UserError):
     """A checkpoint that is missing, corrupt, unsafe or does not fit the run."""
 
 
-class TrainingDiverged(RuntimeError):
-    """A loss or parameter became NaN or infinite."""
+class RunDirError(UserError):
+    """A run directory that cannot be created, or is not a run."""
 
 
-EXIT_USER_ERROR = 2
-EXIT_FAILED = 1
+class TrainingFailed(Exception):
+    """A run that started and could not go on: exit code 1, ``status: failed``."""
+
+
+class Diverged(TrainingFailed):
+    """A loss term or the gradient became NaN or infinite."""
+
+
+class WorkerFailed(TrainingFailed):
+    """A worker of a parallel run raised, exited or was killed; the run was stopped."""
+
+
+class PeerLost(TrainingFailed):
+    """A collective failed: another worker stopped or became unreachable."""
+
+
+class RunInterrupted(BaseException):
+    """SIGINT / SIGTERM: the run saved a checkpoint and its summary.
+
+    A BaseException so that Hydra's launchers do not swallow it and go on with the next job.
+    """
+
+    def __init__(self, signum: int):
+        super().__init__(f"interrupted by {signal.Signals(signum).name}")
+        self.signum = signum
+        self.exit_code = SIGNAL_EXIT_CODES.get(signum, EXIT_FAILED)
+
+
+def exit_code(exc: BaseException) -> int:
+    """The exit code of the error that ended a command."""
+    if isinstance(exc, RunInterrupted):
+        return exc.exit_code
+    if isinstance(exc, KeyboardInterrupt):
+        return SIGNAL_EXIT_CODES[signal.SIGINT]
+    return EXIT_USER_ERROR if isinstance(exc, UserError) else EXIT_FAILED
+
+
+def describe(exc: BaseException) -> str:
+    """The one line a user sees for the error that ended a command."""
+    if isinstance(exc, TrainingFailed):
+        return f"training failed: {exc}"
+    if isinstance(exc, OSError) and not isinstance(exc, UserError):  # a full disk, an unwritable directory
+        where = f" ({exc.filename})" if exc.filename else ""
+        return (f"cannot write the run directory{where}: {exc.strerror or exc}; "
+                "free space or pick another hydra.run.dir; checkpoints already written are intact")
+    return str(exc)
 
 
 def debugging() -> bool:
     """``--debug`` (which sets RLGRAD_DEBUG) or HYDRA_FULL_ERROR=1: show tracebacks."""
-    import os
-
     return os.environ.get("RLGRAD_DEBUG") == "1"
 
 
 def fail(message: str, code: int = EXIT_USER_ERROR):
-    """Print the one-line error and exit; the single place that formats errors for users."""
-    import sys
-
+    """Print the one-line error and exit: the single place that formats errors for users."""
     print(f"rlgrad: error: {message}", file=sys.stderr, flush=True)
     raise SystemExit(code)

@@ -1,7 +1,8 @@
 """Policy evaluation on a separate vector env: every env plays one episode per round, batched.
 
-Each evaluation reseeds its envs from the run's seed and the evaluation's index, so the result
-depends only on the policy and that index (which also makes resumed runs evaluate identically).
+Each evaluation reseeds its envs (``seed``: training passes ``build.eval_seed(run seed, index)``),
+so the result depends only on the policy and that seed, which also makes resumed runs evaluate
+identically.
 """
 
 from __future__ import annotations
@@ -14,7 +15,6 @@ import torch
 from rlgrad.config import EnvConfig
 from rlgrad.envs import EnvActions, make_vec_env
 
-EVAL_SEED_OFFSET = 1_000_003  # keeps evaluation episodes apart from the training envs' seeds
 MAX_EVAL_ENVS = 64
 
 
@@ -33,18 +33,17 @@ class EvalResult:
 
 
 class Evaluator:
-    def __init__(self, env_cfg: EnvConfig, episodes: int, seed: int, device: torch.device):
+    def __init__(self, env_cfg: EnvConfig, episodes: int, device: torch.device):
         self.episodes = episodes
         self.num_envs = min(episodes, MAX_EVAL_ENVS)
         self.envs = make_vec_env(env_cfg, self.num_envs)
-        self.base_seed = seed + EVAL_SEED_OFFSET
         self.device = device
         self.env_actions = EnvActions(self.envs.single_action_space)
 
-    def evaluate(self, policy, deterministic: bool, index: int) -> EvalResult:
+    def evaluate(self, policy, deterministic: bool, seed: int) -> EvalResult:
+        """``episodes`` episodes of ``policy``; envs ``i`` of the first round are reset with ``seed + i``."""
         returns: list[float] = []
         lengths: list[int] = []
-        seed = self.base_seed + 7919 * index
         while len(returns) < self.episodes:
             obs, _ = self.envs.reset(seed=seed if not returns else None)
             active = np.ones(self.num_envs, dtype=bool)

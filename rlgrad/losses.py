@@ -20,6 +20,7 @@ def masked_mean(x: Tensor, mask: Tensor | None) -> Tensor:
 def reinforce_loss(log_probs: Tensor, returns: Tensor, num_episodes: int) -> dict[str, Tensor]:
     """``-sum_t G_t * log pi(a_t|s_t)`` summed over each episode, averaged over episodes.
 
+    >>> import torch
     >>> reinforce_loss(torch.log(torch.tensor([0.5, 0.25])), torch.tensor([2.0, 1.0]), 1)["loss"]
     tensor(2.7726)
     """
@@ -57,6 +58,7 @@ def actor_critic_loss(
 def explained_variance(values: Tensor, returns: Tensor, mask: Tensor | None = None) -> Tensor:
     """``1 - Var[G - V] / Var[G]``: 1 is a perfect critic, 0 no better than a constant.
 
+    >>> import torch
     >>> explained_variance(torch.tensor([1.0, 2.0, 3.0]), torch.tensor([1.0, 2.0, 3.0]))
     tensor(1.)
     """

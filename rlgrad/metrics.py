@@ -14,6 +14,8 @@ import sys
 import time
 from pathlib import Path
 
+from rlgrad.rundir import EVAL, METRICS, TENSORBOARD
+
 log = logging.getLogger("rlgrad")
 
 # metrics.csv column -> TensorBoard tag (CleanRL's namespaced tags).
@@ -50,10 +52,13 @@ def _truncate_csv(path: Path, max_step: int) -> list[str] | None:
 
 
 class MetricSink:
+    """The run's metric files. The TensorBoard writer is made at the first value it gets (its
+    import and event file cost start-up time a short run should not pay before its first step)."""
+
     def __init__(self, run_dir: Path, resume_step: int | None = None, tensorboard: bool = True):
         self.run_dir = Path(run_dir)
-        self.metrics_path = self.run_dir / "metrics.csv"
-        self.eval_path = self.run_dir / "eval.csv"
+        self.metrics_path = self.run_dir / METRICS
+        self.eval_path = self.run_dir / EVAL
         self.header: list[str] | None = None
         self.eval_header: list[str] | None = None
         if resume_step is not None:
@@ -62,13 +67,18 @@ class MetricSink:
         else:
             for path in (self.metrics_path, self.eval_path):
                 path.unlink(missing_ok=True)
-        self.writer = None
-        if tensorboard:
-            from torch.utils.tensorboard import SummaryWriter  # slow import: only where it is used
+        self.tensorboard = tensorboard
+        # Events logged after the checkpoint (step > resume_step) are dropped, as the CSV rows are.
+        self.purge_step = None if resume_step is None else resume_step + 1
+        self._writer = None
 
-            # Events logged after the checkpoint (step > resume_step) are dropped, as the CSV rows are.
-            purge_step = None if resume_step is None else resume_step + 1
-            self.writer = SummaryWriter(str(self.run_dir / "tb"), purge_step=purge_step)
+    @property
+    def writer(self):
+        if self._writer is None and self.tensorboard:
+            from torch.utils.tensorboard import SummaryWriter
+
+            self._writer = SummaryWriter(str(self.run_dir / TENSORBOARD), purge_step=self.purge_step)
+        return self._writer
 
     def _append(self, path: Path, header: list[str], row: dict) -> None:
         new = not path.exists()
@@ -96,9 +106,12 @@ class MetricSink:
             self.writer.add_scalar("eval/return_mean", return_mean, step)
             self.writer.add_scalar("eval/return_std", return_std, step)
 
-    def log_hparams(self, hparams: dict, metrics: dict) -> None:
+    def log_hparams(self, config, summary: dict) -> None:
+        """The run's hyperparameters with its final metrics, for TensorBoard's HParams tab."""
         if self.writer is None:
             return
+        hparams = hparams_of(config)
+        metrics = {k: summary[k] for k in ("best_eval_return", "final_eval_return") if summary.get(k) is not None}
         # TensorBoard takes numbers, strings and bools: lists become "[64, 64]", None "null".
         clean = {k: v if isinstance(v, (int, float, str, bool)) else "null" if v is None else str(v)
                  for k, v in hparams.items()}
@@ -106,10 +119,21 @@ class MetricSink:
         self.writer.add_hparams(clean, finals, run_name="hparams")
 
     def close(self) -> None:
-        if self.writer is not None:
-            self.writer.flush()
-            self.writer.close()
-            self.writer = None
+        if self._writer is not None:
+            self._writer.flush()
+            self._writer.close()
+            self._writer = None
+        self.tensorboard = False
+
+
+def hparams_of(config) -> dict:
+    """``algo``, ``env``, ``seed``, ``total_steps``, ``env.num_envs`` and every ``algo.*`` and ``model.*`` value."""
+    from dataclasses import asdict
+
+    return {"algo": config.algo.name, "env": config.env.id, "seed": config.seed, "total_steps": config.total_steps,
+            "env.num_envs": config.env.num_envs,
+            **{f"algo.{k}": v for k, v in asdict(config.algo).items() if k != "name"},
+            **{f"model.{k}": v for k, v in asdict(config.model).items() if k != "name"}}
 
 
 def _finite(value) -> bool:

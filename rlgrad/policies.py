@@ -20,7 +20,7 @@ import torch
 from torch import Tensor, nn
 
 from rlgrad.config import ModelConfig
-from rlgrad.distributions import CategoricalHead, GaussianHead, check_observation_space, make_action_head
+from rlgrad.distributions import CategoricalHead, check_observation_space, make_action_head
 
 ACTIVATIONS = {
     "tanh": nn.Tanh,
@@ -47,20 +47,16 @@ class PolicyNetwork(nn.Module):
         self.shared = cfg.shared or not cfg.critic
         self.detach_critic = cfg.detach_critic
         self.squash_value = cfg.critic_activation == "tanh"
-        self.discrete = isinstance(action_space, gym.spaces.Discrete)
 
         self.trunk = mlp(obs_dim, list(cfg.hidden), cfg.activation)
         features = cfg.hidden[-1]
         self.actor = make_action_head(action_space, features, cfg.log_std_init)
+        self.critic_trunk = None
         if self.has_critic:
-            if self.shared:
-                self.critic_trunk = None
-                critic_in = features
-            else:
+            if not self.shared:  # the critic's own copy of the trunk's shape
                 self.critic_trunk = mlp(obs_dim, list(cfg.hidden), cfg.activation)
-                critic_in = features
-            critic_layers = mlp(critic_in, list(cfg.critic_hidden), cfg.activation)
-            last = cfg.critic_hidden[-1] if cfg.critic_hidden else critic_in
+            critic_layers = mlp(features, list(cfg.critic_hidden), cfg.activation)
+            last = cfg.critic_hidden[-1] if cfg.critic_hidden else features
             self.critic = nn.Sequential(*critic_layers, nn.Linear(last, 1))
         if cfg.init == "orthogonal":
             self._orthogonal_init()
@@ -100,6 +96,3 @@ class PolicyNetwork(nn.Module):
             raise RuntimeError("this policy has no critic (model.critic=false)")
         return self._value(obs, self.trunk(obs) if self.critic_trunk is None else None)
 
-
-def is_gaussian(policy: PolicyNetwork) -> bool:
-    return isinstance(policy.actor, GaussianHead)

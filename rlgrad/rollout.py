@@ -53,7 +53,6 @@ class EpisodeBatch:
     obs: list[Tensor] = field(default_factory=list)  # [L_i, obs_dim]
     actions: list[Tensor] = field(default_factory=list)  # [L_i] or [L_i, act_dim]
     rewards: list[Tensor] = field(default_factory=list)  # [L_i]
-    terminated: list[bool] = field(default_factory=list)  # false: cut by a time limit
     steps: int = 0
     episodes: EpisodeStats = field(default_factory=EpisodeStats)
 
@@ -173,16 +172,14 @@ class Collector:
         self.fresh = False
         active = np.ones(self.num_envs, dtype=bool)
         obs_steps, action_steps, reward_steps, active_steps = [], [], [], []
-        terminated_in_round = np.zeros(self.num_envs, dtype=bool)
         with torch.inference_mode():
             while active.any():
                 actions = self.policy.act(self.obs)
                 obs_steps.append(self.obs)
                 action_steps.append(actions)
                 active_steps.append(active.copy())
-                reward, terminated, done = self._env_step(actions)
+                reward, _, done = self._env_step(actions)
                 reward_steps.append(reward)
-                terminated_in_round |= terminated & active
                 active &= ~done
         obs_all = torch.stack(obs_steps)
         actions_all = torch.stack(action_steps)
@@ -192,7 +189,6 @@ class Collector:
             batch.obs.append(obs_all[:length, i])
             batch.actions.append(actions_all[:length, i])
             batch.rewards.append(rewards_all[:length, i])
-            batch.terminated.append(bool(terminated_in_round[i]))
             batch.episodes.returns.append(float(rewards_all[:length, i].sum()))
             batch.episodes.lengths.append(length)
             batch.steps += length

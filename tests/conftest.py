@@ -1,31 +1,60 @@
+"""Helpers shared by the tests: the real configs, the CLI in a subprocess, reading run directories."""
+
+import csv
+import json
 import os
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
-from hydra import compose, initialize_config_dir
 
-import rlgrad.config  # noqa: F401  (registers the config schema with Hydra)
+from rlgrad.config import CONFIG_DIR, compose_config  # noqa: F401  (re-exported for the tests)
+from rlgrad.metrics import WALL_COLUMNS
 
 ROOT = Path(__file__).resolve().parent.parent
-CONFIG_DIR = ROOT / "configs"
+SMOKE = ("experiment=smoke", "progress=none")
 
 
-def compose_config(*overrides: str):
-    """The real configs/train.yaml, composed with overrides, as the CLI would."""
-    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
-        return compose(config_name="train", overrides=list(overrides))
+def cli_env(extra: dict | None = None) -> dict:
+    env = {**os.environ, "PYTHONUNBUFFERED": "1", **(extra or {})}
+    env.pop("HYDRA_FULL_ERROR", None)
+    return env
 
 
 def run_cli(*args: str, cwd: Path | None = None, timeout: float = 120, env: dict | None = None):
     """``python -m rlgrad ARGS`` in a subprocess; returns the CompletedProcess."""
-    full_env = {**os.environ, "PYTHONUNBUFFERED": "1", **(env or {})}
-    full_env.pop("HYDRA_FULL_ERROR", None)
-    return subprocess.run(
-        [sys.executable, "-m", "rlgrad", *args], cwd=cwd or ROOT, capture_output=True, text=True,
-        timeout=timeout, env=full_env,
-    )
+    return subprocess.run([sys.executable, "-m", "rlgrad", *args], cwd=cwd or ROOT, capture_output=True, text=True,
+                          timeout=timeout, env=cli_env(env))
+
+
+def start_cli(*args: str, cwd: Path | None = None, env: dict | None = None) -> subprocess.Popen:
+    """``python -m rlgrad ARGS`` started in the background (stdout and stderr piped)."""
+    return subprocess.Popen([sys.executable, "-m", "rlgrad", *args], cwd=cwd or ROOT, env=cli_env(env),
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def wait_for(predicate, timeout: float = 60.0, what: str = "a condition") -> None:
+    deadline = time.monotonic() + timeout
+    while not predicate():
+        if time.monotonic() > deadline:
+            raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+        time.sleep(0.05)
+
+
+def read_csv(path: Path) -> list[dict]:
+    with Path(path).open(newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def learning_rows(path: Path) -> list[dict]:
+    """A CSV's rows without the wall-clock columns (the only ones that differ between identical runs)."""
+    return [{k: v for k, v in row.items() if k not in WALL_COLUMNS} for row in read_csv(path)]
+
+
+def summary_of(run_dir: Path) -> dict:
+    return json.loads((Path(run_dir) / "summary.json").read_text())
 
 
 @pytest.fixture

@@ -1,5 +1,6 @@
-"""Distributed A2C on localhost with 2 processes (gloo): replica identity, W=2 == W=1 on the same data,
-world operations, faults (a raising worker, SIGKILL, Ctrl-C), torchrun, and learning in both modes."""
+"""Parallel layouts on localhost with 2 processes (gloo): sync replicas stay identical, the real
+update of 2 workers equals the update of 1 on the same data, the packed exchange, faults (a
+raising worker, SIGKILL, Ctrl-C), torchrun, every algorithm in every layout, and learning."""
 
 import hashlib
 import json
@@ -16,26 +17,24 @@ import pytest
 import torch
 import torch.distributed as dist
 
-from conftest import ROOT, compose_config
+from conftest import ROOT, SMOKE, compose_config
 from rlgrad import checkpoint
 from rlgrad.algos.actor_critic import ActorCritic
+from rlgrad.build import Agent, build_agent, build_optimizer, build_policy, seed_everything
 from rlgrad.config import load_config
-from rlgrad.distributed import (
-    LocalWorld,
-    WorkerFailed,
-    WorkerGroup,
-    init_local,
-    is_secondary_torchrun_rank,
-    torchrun_rank_overrides,
-    train_da2c,
-    warn_if_oversubscribed,
-)
-from rlgrad.errors import ConfigError
-from rlgrad.policies import PolicyNetwork
+from rlgrad.errors import ConfigError, WorkerFailed
+from rlgrad.learner import Learner
+from rlgrad.parallel.launch import launch
+from rlgrad.parallel.torchrun import is_secondary_rank, secondary_rank_overrides
+from rlgrad.parallel.workers import WorkerGroup, warn_if_oversubscribed
+from rlgrad.parallel.world import init_local
 from rlgrad.rollout import EpisodeStats, Rollout
-from rlgrad.train import Trainer, build_optimizer, seed_everything
+from rlgrad.stats import UpdateStats
+from rlgrad.train import train
+from rlgrad.trainer import Trainer
+from rlgrad.world import LocalWorld
 
-SMOKE = ("algo=da2c", "experiment=smoke", "progress=none")
+DA2C = ("algo=da2c", *SMOKE)
 
 
 def store() -> dist.TCPStore:
@@ -100,63 +99,79 @@ def envs_slice(batch: Rollout, start: int, stop: int) -> Rollout:
 
 def update_config(optimizer: str):
     # gae_lambda < 1 and a small clip norm: the bootstrap, the masks and the clipping all take part.
-    return load_config(compose_config(*SMOKE, f"algo.optimizer={optimizer}", "algo.gae_lambda=0.9",
+    return load_config(compose_config(*DA2C, f"algo.optimizer={optimizer}", "algo.gae_lambda=0.9",
                                       "algo.entropy_coef=0.01", "algo.max_grad_norm=0.3"))
 
 
+class FixedBatch:
+    """An algorithm whose collect() returns a given rollout: the real losses on known data."""
+
+    def __init__(self, algorithm, batch: Rollout):
+        self.algorithm, self.batch = algorithm, batch
+
+    def collect(self) -> Rollout:
+        return self.batch
+
+    def losses(self, batch: Rollout):
+        return self.algorithm.losses(batch)
+
+
 def one_update(config, batch: Rollout, world) -> tuple[torch.Tensor, torch.Tensor]:
-    """The Trainer's update on a given batch: loss, backward, sync, clip, optimizer step."""
+    """The real Learner.update on a given batch; returns (the gradient it applied, the new weights)."""
     seed_everything(config.seed)
-    policy = PolicyNetwork(OBS_SPACE, ACTION_SPACE, config.model)
-    optimizer = build_optimizer(config.algo, policy.parameters())
-    loss = ActorCritic(config.algo, policy, collector=None).losses(batch)["loss"]
-    optimizer.zero_grad()
-    loss.backward()
-    world.sync_gradients(policy)
-    torch.nn.utils.clip_grad_norm_(policy.parameters(), config.algo.max_grad_norm)
-    grads = torch.cat([p.grad.flatten() for p in policy.parameters()]).clone()
-    optimizer.step()
+    policy = build_policy(config.model, OBS_SPACE, ACTION_SPACE)
+    agent = Agent(envs=None, policy=policy, collector=None,
+                  algorithm=FixedBatch(ActorCritic(config.algo, policy, collector=None), batch))
+    learner = Learner(agent, build_optimizer(config.algo, policy.parameters()), config.algo.max_grad_norm, world,
+                      world.rank)
+    learner.update()
+    grads = torch.cat([p.grad.flatten() for p in policy.parameters()]).clone()  # averaged and clipped
     return grads, flat_params(policy)
 
 
-def _gloo_worker(rank, nprocs, conn, port, train_config, run_dir, update_configs, batch):
+def _gloo_worker(rank, nprocs, link, port, train_config, run_dir, update_configs, batch):
     world = init_local(rank, nprocs, port)
     out = {}
-    # 1. a real sync training run
-    trainer = Trainer(train_config, Path(run_dir), world=world)
-    initial = digest(flat_params(trainer.policy))
-    first_obs = trainer.collector.obs.numpy().copy()
+    # 1. a real sync training run, built as train_rank builds it
+    agent = build_agent(train_config, rank)
+    learner = Learner(agent, build_optimizer(train_config.algo, agent.policy.parameters()),
+                      train_config.algo.max_grad_norm, world, rank)
+    initial = digest(flat_params(agent.policy))
+    first_obs = agent.collector.obs.numpy().copy()
     try:
-        summary = trainer.run()
+        summary = Trainer(train_config, Path(run_dir), learner, world).run()
     finally:
-        trainer.close()
+        learner.close()
     out["replica"] = {
-        "initial": initial, "final": digest(flat_params(trainer.policy)),
-        "optimizer": digest(torch.cat([v.flatten().float() for state in trainer.optimizer.state.values()
-                                       for v in state.values() if torch.is_tensor(v)])),
+        "initial": initial, "final": digest(flat_params(agent.policy)),
+        "optimizer": digest(torch.cat([v.flatten().float() for entry in learner.optimizer.state for v in entry.values()])),
         "first_obs": first_obs, "updates": summary["updates"], "env_steps": summary["env_steps"],
     }
     # 2. one update on this rank's half of a fixed batch
     half = batch.rewards.shape[1] // nprocs
     mine = envs_slice(batch, rank * half, (rank + 1) * half)
     out["update"] = {name: tuple(t.numpy() for t in one_update(cfg, mine, world)) for name, cfg in update_configs.items()}
-    # 3. the world operations; rank 1 finishes more episodes than one exchange carries
+    # 3. the packed exchange; rank 1 finishes more episodes than one collective carries
+    params = [torch.nn.Parameter(torch.zeros(3))]
+    params[0].grad = torch.full((3,), float(rank + 1))
     episodes = 3 if rank == 0 else 45
-    returns = [float(100 * rank + i) + 0.25 for i in range(episodes)]
-    lengths = [10 * rank + i for i in range(episodes)]
+    local = UpdateStats(steps=7 + rank, updates=1, returns=[float(100 * rank + i) + 0.25 for i in range(episodes)],
+                        lengths=[10 * rank + i for i in range(episodes)], workers=[rank] * episodes,
+                        terms={"loss": float(rank)}, stop=rank == 1)
+    exchanged = world.exchange(params, local)
+    quiet = world.exchange(params, UpdateStats(steps=5, updates=1))
     out["ops"] = {
-        "gathered": world.gather_episodes(7 + rank, returns, lengths), "empty": world.gather_episodes(5, [], []),
-        "any": (world.any(rank == 1), world.any(False)),
+        "exchanged": exchanged.to_dict(), "grad": params[0].grad.tolist(), "quiet": quiet.to_dict(),
         "broadcast": (world.broadcast_flag(rank == 1), world.broadcast_flag(rank == 0)),
     }
-    conn.send(out)
+    link.send(out)
 
 
 @pytest.fixture(scope="module")
 def gloo_pair(tmp_path_factory):
     """Two gloo workers (one spawn for three tests): {"run_dir", 0: results, 1: results}."""
     run_dir = tmp_path_factory.mktemp("replicas")
-    train_config = load_config(compose_config(*SMOKE, "total_steps=1000", "env.num_envs=4"))
+    train_config = load_config(compose_config(*DA2C, "total_steps=1000", "env.num_envs=4"))
     configs = {name: update_config(name) for name in OPTIMIZERS}
     holder = store()
     results = run_group(_gloo_worker, holder.port, train_config, str(run_dir), configs, make_rollout())
@@ -192,34 +207,40 @@ def test_two_workers_compute_the_one_worker_update(gloo_pair, optimizer):
         torch.testing.assert_close(params, params_one, atol=1e-4, rtol=0)
 
 
-def test_world_operations(gloo_pair):
+def test_one_exchange_carries_gradients_steps_episodes_and_the_stop_flag(gloo_pair):
     expected_returns = [0.25, 1.25, 2.25] + [100.25 + i for i in range(45)]
     expected_lengths = [0, 1, 2] + [10 + i for i in range(45)]
     for rank in (0, 1):
         ops = gloo_pair[rank]["ops"]
-        assert ops["gathered"] == (15, expected_returns, expected_lengths)  # rank order, every episode
-        assert ops["empty"] == (10, [], [])
-        assert ops["any"] == (True, False)
+        exchanged = ops["exchanged"]
+        assert ops["grad"] == [1.5, 1.5, 1.5]  # the mean of 1 and 2
+        assert exchanged["steps"] == 15 and exchanged["updates"] == 1
+        assert exchanged["returns"] == expected_returns and exchanged["lengths"] == expected_lengths  # rank order
+        assert exchanged["workers"] == [0] * 3 + [1] * 45
+        assert exchanged["stop"] is True  # rank 1 asked to stop: every rank knows
+        assert exchanged["terms"] == {"loss": float(rank)}  # loss terms stay each rank's own
+        quiet = ops["quiet"]
+        assert (quiet["steps"], quiet["returns"], quiet["stop"]) == (10, [], False)
         assert ops["broadcast"] == (False, True)  # rank 0's flag everywhere
 
 
 # ---- faults ---------------------------------------------------------------------------------------
-def _raising_worker(rank, nprocs, conn, port):
+def _raising_worker(rank, nprocs, link, port):
     world = init_local(rank, nprocs, port)
     if rank == 1:
         raise ValueError("boom in the rollout")
     if rank == 2:
         time.sleep(600)  # busy elsewhere, never reaching a collective: the launcher must stop it
-    world.any(False)  # waits for rank 1, which is gone
+    world.broadcast_flag(False)  # waits for rank 1, which is gone
 
 
 def test_a_raising_worker_stops_the_group():
     holder = dist.TCPStore("127.0.0.1", 0, 3, is_master=True, wait_for_workers=False)
-    group = WorkerGroup(_raising_worker, (holder.port,), 3)
+    group = WorkerGroup(_raising_worker, (holder.port,), 3, label="sync worker")
     start = time.monotonic()
     group.start()
     try:
-        with pytest.raises(WorkerFailed, match=r"da2c worker 1 of 3 \(pid \d+\) failed: ValueError: boom in the rollout"):
+        with pytest.raises(WorkerFailed, match=r"sync worker 1 of 3 \(pid \d+\) failed: ValueError: boom in the rollout"):
             group.join(timeout=60)
     finally:
         group.close()
@@ -281,7 +302,7 @@ def start_run(tmp_path: Path, *overrides: str) -> tuple[subprocess.Popen, Path]:
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     env.pop("HYDRA_FULL_ERROR", None)
     proc = subprocess.Popen(
-        [sys.executable, "-m", "rlgrad", "train", *SMOKE, "total_steps=100000000", "eval.every_steps=0",
+        [sys.executable, "-m", "rlgrad", "train", *DA2C, "total_steps=100000000", "eval.every_steps=0",
          "checkpoint.every_steps=2000", "env.max_episode_steps=500", f"hydra.run.dir={run_dir}", *overrides],
         cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )
@@ -320,7 +341,7 @@ def assert_no_process_left(pids: list[int]) -> None:
 
 @pytest.mark.parametrize("mode", ["sync", "async"])
 def test_a_killed_worker_ends_the_run_with_a_clear_error(tmp_path, mode):
-    proc, run_dir = start_run(tmp_path, f"algo.mode={mode}")
+    proc, run_dir = start_run(tmp_path, f"parallel={mode}")
     pids = wait_for_training(proc, run_dir)
     everything = descendants(proc.pid)
     victim = pids[-1]
@@ -329,7 +350,7 @@ def test_a_killed_worker_ends_the_run_with_a_clear_error(tmp_path, mode):
     assert seconds < 30
     assert code == 1, stderr
     line = [entry for entry in stderr.splitlines() if entry.startswith("rlgrad: error:")]
-    assert line and f"(pid {victim}) was killed by SIGKILL" in line[0] and "da2c worker" in line[0], stderr
+    assert line and f"(pid {victim}) was killed by SIGKILL" in line[0] and f"{mode} worker" in line[0], stderr
     assert "Traceback" not in stderr
     summary = json.loads((run_dir / "summary.json").read_text())
     assert summary["status"] == "failed" and f"pid {victim}" in summary["error"]
@@ -339,7 +360,7 @@ def test_a_killed_worker_ends_the_run_with_a_clear_error(tmp_path, mode):
 
 @pytest.mark.parametrize("mode", ["sync", "async"])
 def test_sigint_stops_every_worker_and_saves(tmp_path, mode):
-    proc, run_dir = start_run(tmp_path, f"algo.mode={mode}")
+    proc, run_dir = start_run(tmp_path, f"parallel={mode}")
     wait_for_training(proc, run_dir)
     everything = descendants(proc.pid)
     proc.send_signal(signal.SIGINT)  # what Ctrl-C sends to the launching process
@@ -373,41 +394,53 @@ def test_torchrun_standalone_smoke_run(tmp_path):
 
 
 def test_torchrun_ranks_above_zero_get_no_run_directory():
-    assert not is_secondary_torchrun_rank({})
-    assert not is_secondary_torchrun_rank({"RANK": "0", "WORLD_SIZE": "2"})
-    assert is_secondary_torchrun_rank({"RANK": "3", "WORLD_SIZE": "4"})
-    overrides = torchrun_rank_overrides("/tmp/scratch")
+    assert not is_secondary_rank({})
+    assert not is_secondary_rank({"RANK": "0", "WORLD_SIZE": "2"})
+    assert is_secondary_rank({"RANK": "3", "WORLD_SIZE": "4"})
+    overrides = secondary_rank_overrides("/tmp/scratch")
     assert "hydra.output_subdir=null" in overrides and overrides[-1] == "hydra.run.dir=/tmp/scratch"
 
 
 def test_async_is_refused_under_torchrun(tmp_path, monkeypatch):
     monkeypatch.setenv("RANK", "0")
     monkeypatch.setenv("WORLD_SIZE", "2")
-    config = load_config(compose_config(*SMOKE, "algo.mode=async"))
-    with pytest.raises(ConfigError, match="algo.mode=async .* torchrun"):
-        train_da2c(config, tmp_path)
+    config = load_config(compose_config(*SMOKE, "parallel=async"))
+    with pytest.raises(ConfigError, match="parallel=async .* torchrun"):
+        launch(config, tmp_path)
 
 
 def test_config_checks_and_oversubscription_warning(caplog):
-    with pytest.raises(ConfigError, match="algo.workers"):
-        load_config(compose_config(*SMOKE, "algo.workers=0"))
-    with pytest.raises(ConfigError, match="algo.mode"):
-        load_config(compose_config(*SMOKE, "algo.mode=hogwild"))
+    with pytest.raises(ConfigError, match="parallel.workers=0 is invalid"):
+        load_config(compose_config(*SMOKE, "parallel=sync", "parallel.workers=0"))
+    with pytest.raises(ConfigError, match="parallel.workers=3 needs a parallel layout: add parallel=sync"):
+        load_config(compose_config(*SMOKE, "parallel.workers=3"))
+    with pytest.raises(ConfigError, match="algo.workers=0 is invalid"):  # da2c's alias names itself
+        load_config(compose_config(*DA2C, "algo.workers=0"))
+    with pytest.raises(ConfigError, match="algo.mode='hogwild' is not allowed"):
+        load_config(compose_config(*DA2C, "algo.mode=hogwild"))
     assert not warn_if_oversubscribed(2, cores=2)
     with caplog.at_level("WARNING", logger="rlgrad"):
         assert warn_if_oversubscribed(3, cores=2)
-    assert "algo.workers=3 is more than the 2 CPU core(s)" in caplog.text
+    assert "parallel.workers=3 is more than the 2 CPU core(s)" in caplog.text
+
+
+@pytest.mark.parametrize("algo, mode", [("reinforce", "sync"), ("nstep", "sync"), ("reinforce", "async"),
+                                        ("nstep", "async")])
+def test_every_algorithm_runs_in_every_layout(tmp_path, algo, mode):
+    summary = train(compose_config(f"algo={algo}", f"parallel={mode}", *SMOKE, "total_steps=600",
+                                   "eval.every_steps=0", "eval.episodes=2"), tmp_path)
+    assert summary["status"] == "completed" and summary["workers"] == 2 and summary["env_steps"] >= 600
+    assert summary["algo"] == algo and summary["episodes"] > 0
 
 
 # ---- learning -------------------------------------------------------------------------------------
 @pytest.mark.slow
-@pytest.mark.parametrize("mode", ["async", "sync"])
-def test_two_workers_learn_cartpole(tmp_path, mode):
-    """``rlgrad train algo=da2c algo.workers=2 stop_return=475`` solves CartPole-v1."""
-    from rlgrad.train import train
-
-    summary = train(compose_config("algo=da2c", f"algo.mode={mode}", "algo.workers=2", "progress=none",
-                                   "stop_return=475", "total_steps=200000", "eval.every_steps=5000",
-                                   "eval.episodes=20", "checkpoint.every_steps=0"), tmp_path)
+@pytest.mark.parametrize("overrides", [("algo=da2c", "parallel=async"), ("algo=da2c",),
+                                       ("algo=nstep", "parallel=sync"), ("algo=reinforce", "parallel=async")])
+def test_two_workers_learn_cartpole(tmp_path, overrides):
+    """``rlgrad train algo=nstep parallel=sync parallel.workers=2 stop_return=475`` and the others solve CartPole-v1."""
+    summary = train(compose_config(*overrides, "parallel.workers=2", "progress=none", "stop_return=475",
+                                   "total_steps=300000", "eval.every_steps=5000", "eval.episodes=20",
+                                   "checkpoint.every_steps=0"), tmp_path)
     assert summary["status"] == "solved", summary
     assert summary["workers"] == 2

@@ -12,8 +12,8 @@ from conftest import compose_config, run_cli
 from rlgrad import checkpoint
 from rlgrad.artifacts import load_trained_policy
 from rlgrad.errors import CheckpointError, UserError
-from rlgrad.eval_command import eval_command
-from rlgrad.export import export_run, random_observations
+from rlgrad.commands.eval import eval_command
+from rlgrad.commands.export import export_run, random_observations
 from rlgrad.train import train
 
 # torch 2.10+ marks TorchScript deprecated; loading it is what a user of format=torchscript does.
@@ -59,9 +59,9 @@ def test_eval_cli_records_a_video_with_the_return_in_its_name(run_dir):
 
 
 def test_video_falls_back_to_gif_without_an_mp4_encoder(run_dir, monkeypatch, capsys):
-    import rlgrad.eval_command
+    import rlgrad.commands.eval
 
-    monkeypatch.setattr(rlgrad.eval_command, "_have_ffmpeg", lambda: False)
+    monkeypatch.setattr(rlgrad.commands.eval, "_have_ffmpeg", lambda: False)
     record = eval_command([str(run_dir), "episodes=1", "video=true"], debug=False)
     video = Path(record["video"])
     assert video.suffix == ".gif" and video.parent == run_dir / "videos" and "_return_" in video.name

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
-import rlgrad.envs  # noqa: F401  (registers rlgrad/Gridworld-v0)
+import rlgrad  # noqa: F401  (registers rlgrad/Gridworld-v0)
 from rlgrad.envs.gridworld import GOAL, PIT, PLAYER, WALL, GridworldEnv
 
 UP, DOWN, LEFT, RIGHT = range(4)

@@ -7,7 +7,8 @@ import torch
 
 from conftest import compose_config
 from rlgrad.config import load_config
-from rlgrad.train import Trainer, train
+from rlgrad.train import train
+from rlgrad.trainer import build_trainer
 
 
 class ConstantRewardEnv(gym.Env):
@@ -37,12 +38,12 @@ def test_time_limit_truncation_learns_the_infinite_horizon_value(tmp_path):
         f"algo.gamma={gamma}", "algo.reward_scale=1.0", "algo.lr=3e-3", "algo.optimizer=adam", "total_steps=6000", "eval.every_steps=0",
         "eval.episodes=1", "checkpoint.every_steps=0", "progress=none", "model.hidden=[16]",
     ))
-    trainer = Trainer(config, tmp_path)
+    trainer = build_trainer(config, tmp_path)
     try:
         trainer.run()
-        value = trainer.policy.predict_values(torch.ones(1, 1)).item()
+        value = trainer.learner.policy.predict_values(torch.ones(1, 1)).item()
     finally:
-        trainer.close()
+        trainer.learner.close()
     assert abs(value - 1 / (1 - gamma)) < 0.5, value
 
 

@@ -1,34 +1,22 @@
 """Exact resume, signals, SIGKILL during checkpoint writes, NaN detection, safe loading, full disks."""
 
-import csv
-import json
 import os
 import pickle
 import shutil
 import signal
-import subprocess
-import sys
-import time
 from pathlib import Path
 
 import gymnasium as gym
 import pytest
 import torch
 
-from conftest import ROOT, compose_config, run_cli
+from conftest import compose_config, learning_rows, run_cli, start_cli, summary_of, wait_for
 from rlgrad import checkpoint
-from rlgrad.errors import CheckpointError, TrainingDiverged
-from rlgrad.metrics import WALL_COLUMNS
+from rlgrad.atomic import PAUSE_ENV
+from rlgrad.config import load_config
+from rlgrad.errors import CheckpointError, Diverged
 from rlgrad.train import train
-
-
-def learning_rows(path: Path) -> list[dict]:
-    with path.open(newline="") as f:
-        return [{k: v for k, v in row.items() if k not in WALL_COLUMNS} for row in csv.DictReader(f)]
-
-
-def summary_of(run_dir: Path) -> dict:
-    return json.loads((run_dir / "summary.json").read_text())
+from rlgrad.trainer import build_trainer
 
 
 RESUME_RUN = ("experiment=smoke", "progress=none", "total_steps=3000", "checkpoint.every_steps=1000",
@@ -92,20 +80,8 @@ def test_resume_refuses_a_checkpoint_from_another_run(tmp_path):
     assert result.returncode == 2 and "from another run" in result.stderr and "env.id" in result.stderr
 
 
-def start_run(run_dir: Path, *overrides: str) -> subprocess.Popen:
-    env = {k: v for k, v in os.environ.items() if k != "HYDRA_FULL_ERROR"}
-    return subprocess.Popen(
-        [sys.executable, "-m", "rlgrad", "train", f"hydra.run.dir={run_dir}", "progress=none", *overrides],
-        cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
-    )
-
-
-def wait_for(predicate, timeout: float = 60.0) -> None:
-    deadline = time.monotonic() + timeout
-    while not predicate():
-        if time.monotonic() > deadline:
-            raise AssertionError("timed out waiting")
-        time.sleep(0.05)
+def start_run(run_dir: Path, *overrides: str, env: dict | None = None):
+    return start_cli("train", f"hydra.run.dir={run_dir}", "progress=none", *overrides, env=env)
 
 
 def metric_rows(run_dir: Path) -> int:
@@ -141,19 +117,34 @@ def test_signal_saves_and_resume_continues_exactly(tmp_path, signum, code):
     assert summary_of(run_dir)["status"] == "completed"
 
 
-def test_sigkill_during_checkpoint_writes_leaves_a_loadable_checkpoint(tmp_path):
-    # Checkpoints of a wide net every 200 steps: most of the time is spent writing them.
-    run_dir = tmp_path / "run"
-    for delay in (2.5, 3.3, 4.1):
-        proc = start_run(run_dir, "total_steps=10000000", "model.hidden=[512,512]", "checkpoint.every_steps=200",
-                         "checkpoint.keep=1", "eval.every_steps=0", "log_every_steps=200")
-        wait_for(lambda: (run_dir / "checkpoints" / "last.pt").exists())
-        time.sleep(delay - 2.0)
+@pytest.mark.parametrize("keep", [0, 2])
+def test_sigkill_inside_a_checkpoint_write_leaves_the_previous_checkpoint(tmp_path, keep):
+    # A test-only pause between writing a checkpoint's temporary file and renaming it: the kill
+    # lands inside the write every time. keep=0 overwrites last.pt; keep=2 writes step_<n>.pt and
+    # then moves last.pt's hard link.
+    run_dir, pause = tmp_path / "run", tmp_path / "pause"
+    pause.mkdir()
+    proc = start_run(run_dir, "total_steps=10000000", "checkpoint.every_steps=200", f"checkpoint.keep={keep}",
+                     "eval.every_steps=0", "log_every_steps=200", env={PAUSE_ENV: str(pause)})
+    last = run_dir / "checkpoints" / "last.pt"
+    try:
+        wait_for(last.exists, what="the first checkpoint")
+        (pause / "pause").touch()
+        wait_for(lambda: list(pause.glob("*.paused")), what="a write to pause in")
+        before = checkpoint.load(last)["counters"]["env_steps"]
         proc.kill()
         proc.wait(timeout=10)
-        payload = checkpoint.load(run_dir / "checkpoints" / "last.pt")
-        assert payload["counters"]["env_steps"] > 0
-        shutil.rmtree(run_dir)
+    finally:
+        proc.kill()
+    assert list((run_dir / "checkpoints").glob(".*.tmp")), "the kill did not land inside a write"
+    after = checkpoint.load(last)  # the previous checkpoint, whole
+    assert after["counters"]["env_steps"] == before > 0
+    assert all(torch.isfinite(v).all() for v in after["model"].values())
+    # A resumed run clears the torn temporary file and goes on from that checkpoint.
+    result = run_cli("train", f"resume={run_dir}", f"total_steps={before + 400}", "checkpoint.every_steps=0")
+    assert result.returncode == 0, result.stderr
+    assert not list((run_dir / "checkpoints").glob(".*.tmp"))
+    assert summary_of(run_dir)["env_steps"] >= before + 400
 
 
 class NaNRewardAfter(gym.Wrapper):
@@ -175,7 +166,7 @@ def test_nan_loss_fails_the_run_naming_step_and_term(tmp_path):
                      max_episode_steps=500)
     cfg = compose_config("experiment=smoke", "progress=none", "env.id=tests/NaNCartPole-v0",
                          "env.vectorization=sync", "env.num_envs=1", "checkpoint.every_steps=300")
-    with pytest.raises(TrainingDiverged, match=r"losses/\w+ became nan at step \d+"):
+    with pytest.raises(Diverged, match=r"losses/\w+ became nan at step \d+"):
         train(cfg, tmp_path)
     summary = summary_of(tmp_path)
     assert summary["status"] == "failed" and "losses/" in summary["error"]
@@ -245,11 +236,10 @@ def test_full_disk_fails_cleanly_and_keeps_written_checkpoints(tmp_path, monkeyp
 
 
 def test_second_sigint_stops_at_once(tmp_path, monkeypatch):
-    from rlgrad.config import load_config
-    from rlgrad.train import Trainer
-
-    trainer = Trainer(load_config(compose_config("experiment=smoke", "progress=none", "total_steps=100000")), tmp_path)
-    collect, calls = trainer.algorithm.collect, {"n": 0}
+    trainer = build_trainer(load_config(compose_config("experiment=smoke", "progress=none", "total_steps=100000")),
+                            tmp_path)
+    algorithm = trainer.learner.agent.algorithm
+    collect, calls = algorithm.collect, {"n": 0}
 
     def collect_then_ctrl_c_twice():
         calls["n"] += 1
@@ -258,12 +248,12 @@ def test_second_sigint_stops_at_once(tmp_path, monkeypatch):
             os.kill(os.getpid(), signal.SIGINT)  # the second, before the update ends: stop now
         return collect()
 
-    monkeypatch.setattr(trainer.algorithm, "collect", collect_then_ctrl_c_twice)
+    monkeypatch.setattr(algorithm, "collect", collect_then_ctrl_c_twice)
     try:
         with pytest.raises(KeyboardInterrupt):
             trainer.run()
     finally:
-        trainer.close()
+        trainer.learner.close()
     summary = summary_of(tmp_path)
     assert summary["status"] == "interrupted" and "second SIGINT" in summary["error"]
     assert calls["n"] == 50  # no further update ran

@@ -1,7 +1,6 @@
 """Multirun sweeps and ``rlgrad report``: layout, table values recomputed from the run files, the plot,
 runs that did not finish, and the statistics as pure functions."""
 
-import csv
 import json
 import math
 import shutil
@@ -12,9 +11,9 @@ import numpy as np
 import pytest
 import yaml
 
-from conftest import run_cli
+from conftest import read_csv, run_cli
 from rlgrad.errors import UserError
-from rlgrad.report import (
+from rlgrad.commands.report import (
     Run,
     bootstrap_band,
     bootstrap_ci,
@@ -57,11 +56,6 @@ def read_summaries(sweep: Path) -> dict[str, list[dict]]:
         algo = next(o.split("=", 1)[1] for o in overrides if o.startswith("algo="))
         groups.setdefault(algo, []).append(json.loads((run / "summary.json").read_text()))
     return groups
-
-
-def read_csv(path: Path) -> list[dict]:
-    with path.open(newline="") as f:
-        return list(csv.DictReader(f))
 
 
 def test_multirun_writes_every_combination_as_a_complete_run_directory(sweep):

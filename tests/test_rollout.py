@@ -71,7 +71,7 @@ def test_episode_mode_collects_whole_episodes_from_fresh_resets():
     batch = collector.collect_episodes(3)  # rounds of 2 episodes: 4 in all
     assert len(batch.rewards) == 4 and batch.steps == 12
     assert [r.tolist() for r in batch.rewards] == [[1, 2, 3]] * 4
-    assert all(batch.terminated) and batch.episodes.lengths == [3, 3, 3, 3]
+    assert batch.episodes.lengths == [3, 3, 3, 3] and batch.episodes.returns == [6.0] * 4
     assert batch.obs[2].squeeze(-1).tolist() == [10, 11, 12]  # the second round starts from a reset
 
 

@@ -1,35 +1,28 @@
 """Training runs end to end: every algorithm on each kind of env, determinism, the CLI's run directory."""
 
-import csv
 import json
-from pathlib import Path
 
 import pytest
 import torch
 
-from conftest import compose_config, run_cli
-from rlgrad.metrics import WALL_COLUMNS
+from conftest import compose_config, learning_rows, read_csv, run_cli
 from rlgrad.train import train
 
 SUMMARY_KEYS = {"status", "algo", "env", "seed", "env_steps", "episodes", "wall_seconds", "final_eval_return",
                 "best_eval_return", "solved_at_step", "error"}
 
 
-def read_csv(path: Path) -> list[dict]:
-    with path.open(newline="") as f:
-        return list(csv.DictReader(f))
-
-
-def learning_columns(path: Path) -> list[dict]:
-    return [{k: v for k, v in row.items() if k not in WALL_COLUMNS} for row in read_csv(path)]
+TINY = ("experiment=smoke", "progress=none", "total_steps=300", "log_every_steps=100", "eval.every_steps=0",
+        "eval.episodes=1", "checkpoint.every_steps=0")
 
 
 @pytest.mark.parametrize("env", ["cartpole", "pendulum", "gridworld"])
 @pytest.mark.parametrize("algo", ["reinforce", "a2c", "nstep"])
-def test_smoke_run_of_every_algorithm(algo, env, tmp_path):
-    summary = train(compose_config(f"algo={algo}", f"env={env}", "experiment=smoke", "progress=none"), tmp_path)
+def test_every_algorithm_runs_on_every_kind_of_env(algo, env, tmp_path):
+    # Discrete (CartPole), Gaussian (Pendulum) and one-hot board (Gridworld) policies.
+    summary = train(compose_config(f"algo={algo}", f"env={env}", *TINY), tmp_path)
     assert summary["status"] == "completed"
-    assert summary["env_steps"] >= 1500 and summary["episodes"] > 0
+    assert summary["env_steps"] >= 300 and summary["episodes"] > 0
     rows = read_csv(tmp_path / "metrics.csv")
     assert rows and all(float(r["step"]) > 0 for r in rows)
     losses = {"policy_loss"} if algo == "reinforce" else {"policy_loss", "value_loss", "entropy", "explained_variance"}
@@ -41,18 +34,18 @@ def test_same_seed_same_metrics(tmp_path):
     overrides = ("experiment=smoke", "progress=none", "seed=3")
     train(compose_config(*overrides), tmp_path / "a")
     train(compose_config(*overrides), tmp_path / "b")
-    assert learning_columns(tmp_path / "a" / "metrics.csv") == learning_columns(tmp_path / "b" / "metrics.csv")
+    assert learning_rows(tmp_path / "a" / "metrics.csv") == learning_rows(tmp_path / "b" / "metrics.csv")
     assert read_csv(tmp_path / "a" / "eval.csv") == read_csv(tmp_path / "b" / "eval.csv")
     other = tmp_path / "c"
     train(compose_config("experiment=smoke", "progress=none", "seed=4"), other)
-    assert learning_columns(tmp_path / "a" / "metrics.csv") != learning_columns(other / "metrics.csv")
+    assert learning_rows(tmp_path / "a" / "metrics.csv") != learning_rows(other / "metrics.csv")
 
 
 def test_reinforce_same_seed_same_metrics(tmp_path):
     overrides = ("algo=reinforce", "experiment=smoke", "progress=none", "seed=0")
     train(compose_config(*overrides), tmp_path / "a")
     train(compose_config(*overrides), tmp_path / "b")
-    assert learning_columns(tmp_path / "a" / "metrics.csv") == learning_columns(tmp_path / "b" / "metrics.csv")
+    assert learning_rows(tmp_path / "a" / "metrics.csv") == learning_rows(tmp_path / "b" / "metrics.csv")
 
 
 def test_stop_return_ends_the_run_as_solved(tmp_path):

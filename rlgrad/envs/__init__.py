@@ -1,7 +1,4 @@
-"""Environment construction: gymnasium ids checked up front, vector envs built one way everywhere.
-
-Importing this package registers the built-in envs (``rlgrad/Gridworld-v0``) with gymnasium.
-"""
+"""Environment construction: gymnasium ids checked up front, vector envs built one way everywhere."""
 
 from __future__ import annotations
 
@@ -13,15 +10,6 @@ import torch
 
 from rlgrad.config import EnvConfig
 from rlgrad.errors import ConfigError
-
-GRIDWORLD_ID = "rlgrad/Gridworld-v0"
-
-if GRIDWORLD_ID not in gym.registry:
-    gym.register(
-        id=GRIDWORLD_ID,
-        entry_point="rlgrad.envs.gridworld:GridworldEnv",
-        max_episode_steps=50,
-    )
 
 _VECTORIZATION_MODES = {"sync": "sync", "async": "async", "vector": "vector_entry_point"}
 
@@ -70,6 +58,15 @@ def make_vec_env(cfg: EnvConfig, num_envs: int, render_mode: str | None = None) 
         envs.close()
         raise ConfigError(f"env '{cfg.id}' uses autoreset mode {autoreset}; rlgrad needs next-step autoreset")
     return envs
+
+
+def env_spaces(cfg: EnvConfig) -> tuple[gym.Space, gym.Space]:
+    """The single-env observation and action spaces of ``cfg``'s env, as training sees them."""
+    envs = make_vec_env(cfg, 1)
+    try:
+        return envs.single_observation_space, envs.single_action_space
+    finally:
+        envs.close()
 
 
 def make_env(cfg: EnvConfig, render_mode: str | None = None) -> gym.Env:

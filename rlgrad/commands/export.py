@@ -27,6 +27,9 @@ import numpy as np
 import torch
 from torch import Tensor, nn
 
+from rlgrad.artifacts import load_trained_policy
+from rlgrad.commands import parse_key_values
+from rlgrad.distributions import CategoricalHead
 from rlgrad.errors import UserError
 
 ALLOWED = {"format": str, "checkpoint": str, "out": str}
@@ -64,8 +67,6 @@ class ContinuousPolicy(nn.Module):
 
 def exportable(policy, action_space: gym.Space) -> nn.Module:
     """The inference part of a :class:`~rlgrad.policies.PolicyNetwork` (no critic), as an nn.Module."""
-    from rlgrad.distributions import CategoricalHead
-
     if isinstance(policy.actor, CategoricalHead):
         module = DiscretePolicy(policy.trunk, policy.actor.logits)
     else:
@@ -163,8 +164,6 @@ def max_difference(expected: tuple[Tensor, ...], actual: tuple[np.ndarray, ...])
 
 def export_command(args: list[str], debug: bool) -> Path:
     """Parse ``args``, export, check the export, print where it went; returns the file's path."""
-    from rlgrad.cli import parse_key_values
-
     paths, options = parse_key_values(args, ALLOWED, positional=1)
     if not paths:
         raise UserError("rlgrad export needs a run directory: rlgrad export RUN_DIR format=torchscript|onnx")
@@ -174,8 +173,6 @@ def export_command(args: list[str], debug: bool) -> Path:
 def export_run(target: str | Path, format: str = "torchscript", checkpoint: str = "best",
                out: str | Path | None = None) -> Path:
     """Export the policy of ``target`` (a run directory or ``.pt`` file); see the module docstring."""
-    from rlgrad.artifacts import load_trained_policy
-
     if format not in FORMATS:
         raise UserError(f"format={format!r} is not supported: choose one of {', '.join(FORMATS)}")
     if format == "onnx":

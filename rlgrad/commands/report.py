@@ -31,11 +31,12 @@ from pathlib import Path
 
 import numpy as np
 
+from rlgrad.commands import parse_key_values
 from rlgrad.errors import UserError
+from rlgrad.rundir import CONFIG as RUN_CONFIG
+from rlgrad.rundir import EVAL, FINISHED, OVERRIDES, SUMMARY
 
 ALLOWED = {"out": str, "plot": bool}
-RUN_CONFIG = Path(".hydra") / "config.yaml"
-FINISHED = ("completed", "solved")
 UNFINISHED = "unfinished"  # no summary.json: still running, or killed before it could write one
 # Keys that never make two runs different experiments: grouping and group names ignore them.
 IGNORED_KEYS = ("seed", "resume", "progress")
@@ -262,7 +263,7 @@ def load_run(path: Path) -> Run:
         config = _read_yaml(path / RUN_CONFIG) or {}
     except Exception as exc:
         raise UserError(f"cannot read {path / RUN_CONFIG}: {str(exc).splitlines()[0] if str(exc) else exc}") from None
-    overrides_path = path / ".hydra" / "overrides.yaml"
+    overrides_path = path / OVERRIDES
     overrides = [str(o) for o in (_read_yaml(overrides_path) or [])] if overrides_path.is_file() else []
     choices = {}
     hydra_path = path / ".hydra" / "hydra.yaml"
@@ -273,14 +274,14 @@ def load_run(path: Path) -> Run:
         except Exception:
             choices = {}
     summary, status = None, UNFINISHED
-    summary_path = path / "summary.json"
+    summary_path = path / SUMMARY
     if summary_path.is_file():
         try:
             summary = json.loads(summary_path.read_text())
             status = str(summary.get("status", "unreadable"))
         except (json.JSONDecodeError, OSError, AttributeError):
             summary, status = None, "unreadable"
-    steps, returns = read_eval_curve(path / "eval.csv")
+    steps, returns = read_eval_curve(path / EVAL)
     return Run(path, config, overrides, choices, summary, status, steps, returns)
 
 
@@ -583,8 +584,6 @@ def build_report(paths: list[str | Path]) -> tuple[list[Group], list[dict]]:
 
 def report_command(args: list[str], debug: bool) -> dict:
     """Parse ``args``, build the report, print it and write its files; returns their paths and rows."""
-    from rlgrad.cli import parse_key_values
-
     paths, options = parse_key_values(args, ALLOWED, positional=-1)
     if not paths:
         raise UserError("rlgrad report needs a path: rlgrad report outputs/multirun/<date>_<time> [out=DIR]")

@@ -21,7 +21,12 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from rlgrad.artifacts import load_trained_policy
+from rlgrad.build import eval_seed, resolve_device
+from rlgrad.commands import parse_key_values
+from rlgrad.envs import EnvActions, make_env
 from rlgrad.errors import UserError
+from rlgrad.evaluation import Evaluator
 
 ALLOWED = {"checkpoint": str, "episodes": int, "deterministic": bool, "seed": int, "video": bool, "device": str}
 DEFAULT_EPISODES = 10
@@ -31,8 +36,6 @@ VIDEO_SEED_OFFSET = 2_000_003  # the video episode is not one of the evaluated o
 
 def eval_command(args: list[str], debug: bool) -> dict:
     """Parse ``args``, evaluate, print the result, write ``eval_<timestamp>.json``; returns the record."""
-    from rlgrad.cli import parse_key_values
-
     paths, options = parse_key_values(args, ALLOWED, positional=1)
     if not paths:
         raise UserError("rlgrad eval needs a run directory: rlgrad eval RUN_DIR [episodes=10 checkpoint=best]")
@@ -43,10 +46,6 @@ def evaluate_run(target: str | Path, checkpoint: str = "best", episodes: int = D
                  deterministic: bool | None = None, seed: int | None = None, video: bool = False,
                  device: str = "cpu") -> dict:
     """Evaluate the policy of ``target`` (a run directory or ``.pt`` file); see the module docstring."""
-    from rlgrad.artifacts import load_trained_policy
-    from rlgrad.evaluation import Evaluator
-    from rlgrad.train import resolve_device
-
     if episodes < 1:
         raise UserError(f"episodes={episodes} is invalid: give at least one episode, for example episodes=10")
     if seed is not None and seed < 0:
@@ -60,9 +59,9 @@ def evaluate_run(target: str | Path, checkpoint: str = "best", episodes: int = D
     seed = config.seed if seed is None else seed
 
     started = time.monotonic()
-    evaluator = Evaluator(config.env, episodes, seed, torch_device)
+    evaluator = Evaluator(config.env, episodes, torch_device)
     try:
-        result = evaluator.evaluate(trained.policy, deterministic, index=0)
+        result = evaluator.evaluate(trained.policy, deterministic, eval_seed(seed, 0))
     finally:
         evaluator.close()
     record = {
@@ -112,8 +111,6 @@ def record_video(trained, deterministic: bool, seed: int, stamp: str) -> Path:
     except ImportError:
         raise UserError("video=true needs imageio: pip install 'rlgrad[video]'") from None
     import gymnasium as gym
-
-    from rlgrad.envs import EnvActions, make_env
 
     config = trained.config
     try:

@@ -1,0 +1,100 @@
+"""Builders: the device, the seeds, the optimizer and the agent (envs + policy + collector + algorithm).
+
+Every process of a run builds through here, so a single process, each sync rank and each Hogwild
+worker get their parts (and their seeds) the same way.
+
+Seeds: every process seeds python, numpy and torch with ``seed`` before building the policy, so
+every replica starts from the same weights; env ``i`` of rank ``r`` is seeded ``seed + r * N + i``
+(N envs per rank); rank ``r > 0`` then samples its actions from its own stream
+(:func:`rank_seed`); evaluation ``k`` reseeds its envs from :func:`eval_seed`.
+"""
+
+from __future__ import annotations
+
+import random
+from dataclasses import dataclass
+
+import gymnasium as gym
+import numpy as np
+import torch
+
+from rlgrad.algos import make_algorithm
+from rlgrad.config import AlgoConfig, ModelConfig, TrainConfig
+from rlgrad.envs import make_vec_env
+from rlgrad.errors import ConfigError
+from rlgrad.optim import Optimizer
+from rlgrad.policies import PolicyNetwork
+from rlgrad.rollout import Collector
+
+SEED_STRIDE = 7919  # a prime: the streams of ranks and evaluations never meet for small seeds
+EVAL_SEED_OFFSET = 1_000_003  # evaluation episodes apart from the training envs' seeds
+
+
+def resolve_device(name: str) -> torch.device:
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    if name == "cuda" and not torch.cuda.is_available():
+        raise ConfigError("device=cuda but torch sees no CUDA device: use device=cpu or device=auto")
+    return torch.device(name)
+
+
+def seed_everything(seed: int) -> None:
+    random.seed(seed)
+    np.random.seed(seed)
+    torch.manual_seed(seed)
+
+
+def rank_seed(seed: int, rank: int) -> int:
+    """The action-sampling seed of rank ``rank`` (rank 0 keeps the run's own stream)."""
+    return seed + SEED_STRIDE * rank
+
+
+def env_seed(seed: int, rank: int, num_envs: int) -> int:
+    """The seed of rank ``rank``'s first env; its env ``i`` gets this plus ``i``."""
+    return seed + rank * num_envs
+
+
+def eval_seed(seed: int, index: int) -> int:
+    """The seed of evaluation number ``index`` (its env ``i`` gets this plus ``i``)."""
+    return seed + EVAL_SEED_OFFSET + SEED_STRIDE * index
+
+
+def build_optimizer(cfg: AlgoConfig, params, state=None) -> Optimizer:
+    return Optimizer(params, cfg.optimizer, cfg.lr, state=state)
+
+
+def build_policy(cfg: ModelConfig, observation_space: gym.Space, action_space: gym.Space) -> PolicyNetwork:
+    return PolicyNetwork(observation_space, action_space, cfg)
+
+
+@dataclass
+class Agent:
+    """What one process learns with: its envs, the policy, the collector stepping them, the algorithm."""
+
+    envs: gym.vector.VectorEnv
+    policy: PolicyNetwork
+    collector: Collector
+    algorithm: object  # rlgrad.algos: collect() and losses(batch)
+
+    def close(self) -> None:
+        self.envs.close()
+
+
+def build_agent(config: TrainConfig, rank: int = 0, device: torch.device | None = None,
+                policy: PolicyNetwork | None = None) -> Agent:
+    """Rank ``rank``'s agent. ``policy``: an existing policy to learn with (Hogwild's shared one);
+    otherwise a new one, initialized from ``config.seed`` (the same on every rank)."""
+    device = device or resolve_device(config.device)
+    seed_everything(config.seed)
+    envs = make_vec_env(config.env, config.env.num_envs)
+    try:
+        if policy is None:
+            policy = build_policy(config.model, envs.single_observation_space, envs.single_action_space).to(device)
+        collector = Collector(envs, policy, env_seed(config.seed, rank, config.env.num_envs), device)
+        algorithm = make_algorithm(config.algo, policy, collector)
+    except BaseException:
+        envs.close()
+        raise
+    if rank:
+        torch.manual_seed(rank_seed(config.seed, rank))  # the same weights, its own actions
+    return Agent(envs, policy, collector, algorithm)

@@ -1,0 +1,192 @@
+"""``rlgrad train [OVERRIDES]``: a thin wrapper over ``@hydra.main``.
+
+So ``-m``, ``--cfg job``, ``--help`` and every override work. The Hydra task validates the
+composed config, trains, prints the outcome and returns the sweep objective. User mistakes and
+failed runs end in one line and their exit code (:func:`rlgrad.errors.exit_code`).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import re
+import sys
+from pathlib import Path
+
+from omegaconf import DictConfig, OmegaConf
+
+from rlgrad import rundir
+from rlgrad.config import CONFIG_DIR, suggest_key, validate
+from rlgrad.errors import (
+    ConfigError,
+    RunDirError,
+    RunInterrupted,
+    TrainingFailed,
+    UserError,
+    describe,
+    exit_code,
+    fail,
+)
+from rlgrad.parallel import torchrun
+
+HYDRA_FLAGS = {"-h", "--help", "--hydra-help", "--version", "-c", "--cfg", "--resolve", "-p", "--package",
+               "-r", "--run", "-m", "--multirun", "-sc", "--shell-completion", "-cp", "--config-path",
+               "-cn", "--config-name", "-cd", "--config-dir", "--experimental-rerun", "-i", "--info"}
+EXCLUSIVE_FLAGS = {"-m": "-m", "--multirun": "-m", "-c": "--cfg", "--cfg": "--cfg", "-i": "--info",
+                   "--info": "--info", "-r": "--run", "--run": "--run", "-sc": "--shell-completion",
+                   "--shell-completion": "--shell-completion"}
+
+
+def train_command(args: list[str], debug: bool) -> None:
+    import hydra
+    from hydra.errors import HydraException
+    from omegaconf.errors import OmegaConfBaseException
+
+    # Hydra would print composition errors itself and exit 1; with this set it raises them to us.
+    # Errors inside a job are reported by hydra_task itself.
+    entry = hydra.main(version_base="1.3", config_path=str(CONFIG_DIR), config_name="train")(hydra_task)
+    _check_flags(args)
+    # torchrun ranks > 0 are Hydra jobs too: they must not make a run directory of their own.
+    sys.argv = ["rlgrad train", *_resume_args(args), *torchrun.prepare_rank()]
+    previous = os.environ.get("HYDRA_FULL_ERROR")
+    os.environ["HYDRA_FULL_ERROR"] = "1"
+    try:
+        entry()
+    except RunInterrupted as exc:
+        print(f"rlgrad: {exc}; checkpoint and summary saved", file=sys.stderr)
+        sys.exit(exc.exit_code)
+    except (HydraException, OmegaConfBaseException) as exc:
+        if debug:
+            raise
+        fail(_hydra_message(exc))
+    except (UserError, TrainingFailed) as exc:  # the first failed job of a sweep, raised after the sweep
+        if debug:
+            raise
+        fail(describe(exc), code=exit_code(exc))
+    except OSError as exc:  # Hydra could not create the run directory: nothing has run yet
+        if debug:
+            raise
+        fail(f"cannot write the run directory ({exc.filename}): {exc.strerror or exc}; "
+             "free space or pick another hydra.run.dir (hydra.sweep.dir for -m)", code=exit_code(RunDirError()))
+    finally:
+        if previous is None:
+            os.environ.pop("HYDRA_FULL_ERROR", None)
+        else:
+            os.environ["HYDRA_FULL_ERROR"] = previous
+
+
+def _hydra_message(exc: BaseException) -> str:
+    """One line for Hydra's and OmegaConf's composition errors."""
+    from hydra.errors import MissingConfigException, OverrideParseException
+
+    if isinstance(exc, MissingConfigException) and exc.options:
+        missing = exc.missing_cfg_file or ""
+        group, _, choice = missing.rpartition("/")
+        return f"unknown {group or 'config'} '{choice}': choose one of {', '.join(sorted(exc.options))}"
+    unknown = re.match(r"Could not override '([^']+)'", str(exc))
+    if unknown:
+        return f"unknown config key '{unknown.group(1)}': {suggest_key(unknown.group(1))}"
+    cause = exc.__cause__
+    if str(exc).startswith("Error merging override") and getattr(cause, "full_key", None):
+        first = str(cause).strip().splitlines()[0]
+        return f"wrong type for {cause.full_key}: {first}"
+    if isinstance(exc, OverrideParseException):
+        return f"cannot parse override '{exc.override}': write key=value, for example algo.lr=3e-4"
+    lines = [line.strip() for line in str(exc).splitlines() if line.strip()]
+    message = lines[0] if lines else type(exc).__name__
+    if exc.__cause__ is not None and str(exc.__cause__).strip():
+        cause = str(exc.__cause__).strip().splitlines()[0]
+        if cause not in message:
+            message = f"{message} ({cause})"
+    return message
+
+
+def _check_flags(args: list[str]) -> None:
+    for arg in args:
+        if arg.startswith("-") and arg.split("=", 1)[0] not in HYDRA_FLAGS:
+            fail(f"unknown flag '{arg}': rlgrad train takes overrides key=value and Hydra's flags "
+                 "(-m, --cfg job, --help, --info)")
+    modes = sorted({EXCLUSIVE_FLAGS[a.split("=", 1)[0]] for a in args if a.split("=", 1)[0] in EXCLUSIVE_FLAGS})
+    if len(modes) > 1:
+        fail(f"{' and '.join(modes)} cannot be combined: give one of -m, --cfg, --info, --run")
+
+
+def _resume_args(args: list[str]) -> list[str]:
+    """``resume=RUN_DIR`` continues in RUN_DIR: Hydra must neither make a new directory nor
+    overwrite the run's .hydra/config.yaml with this invocation's config."""
+    resume = [a.split("=", 1)[1] for a in args if a.startswith("resume=")]
+    if not resume or resume[-1] in ("", "null"):
+        return args
+    if "-m" in args or "--multirun" in args:
+        fail("resume= continues one run: drop -m/--multirun and resume each run directory on its own")
+    from rlgrad.resume import check_run_dir
+
+    run_dir = check_run_dir(resume[-1])
+    return [*args, f"hydra.run.dir='{run_dir}'", "hydra.output_subdir=null"]
+
+
+def hydra_task(cfg: DictConfig):
+    """The ``@hydra.main`` task: validate, train, print the outcome, return the sweep objective.
+
+    User mistakes and failed runs end here in one line and their exit code: raised as SystemExit,
+    they pass through Hydra's job runner, which would otherwise print its own report.
+    """
+    from hydra.core.hydra_config import HydraConfig
+    from hydra.types import RunMode
+
+    from rlgrad.errors import debugging
+
+    try:
+        return _run_job(cfg)
+    except (UserError, TrainingFailed, OSError) as exc:
+        if debugging():
+            raise
+        if HydraConfig.get().mode == RunMode.MULTIRUN:
+            # One job of a sweep: report it and let Hydra mark it failed, so the others still run
+            # (and Optuna records a failed trial); the CLI reports the first failure at the end.
+            print(f"rlgrad: error: job {HydraConfig.get().job.num}: {describe(exc)}", file=sys.stderr, flush=True)
+            raise
+        fail(describe(exc), code=exit_code(exc))
+
+
+def _run_job(cfg: DictConfig):
+    from hydra.core.hydra_config import HydraConfig
+
+    from rlgrad.train import train  # torch and the rest: only once a run is about to start
+
+    hydra_cfg = HydraConfig.get()
+    run_dir = Path(hydra_cfg.runtime.output_dir)
+    payload = None
+    if cfg.get("resume"):
+        # Nothing is written on failure here: the directory holds the run being resumed.
+        from rlgrad.resume import prepare_resume
+
+        config, payload, run_dir = prepare_resume(cfg, list(hydra_cfg.overrides.task))
+    else:
+        try:
+            config = validate(cfg)
+        except ConfigError as exc:
+            rundir.write_summary(run_dir, rundir.failed_summary(OmegaConf.to_container(cfg, resolve=False), str(exc)))
+            raise
+    summary = train(config, run_dir, resume_payload=payload)
+    print_outcome(summary, run_dir)
+    if config.optimized_metric is None:
+        return summary
+    value = summary[config.optimized_metric]
+    if value is None and config.optimized_metric == "solved_at_step":
+        value = config.total_steps  # unsolved within the budget counts as the whole budget
+    return float(value) if value is not None else float("nan")
+
+
+def print_outcome(summary: dict, run_dir: Path) -> None:
+    ret, std = summary["final_eval_return"], summary["final_eval_std"]
+    with contextlib.suppress(ValueError):  # shown relative to the working directory when inside it
+        run_dir = run_dir.resolve().relative_to(Path.cwd().resolve())
+    outcome = f"{summary['status']}"
+    if summary["solved_at_step"] is not None:
+        outcome += f" at step {summary['solved_at_step']:,} ({summary['solved_at_seconds']:.1f} s)"
+    print(f"run directory: {run_dir}")
+    if ret is not None:
+        print(f"final evaluation return: {ret:.2f} ± {std:.2f}  [{outcome}; {summary['env_steps']:,} steps, "
+              f"{summary['wall_seconds']:.1f} s]")
+    print(f"tensorboard --logdir {run_dir / 'tb'}")

@@ -1,0 +1,29 @@
+# rlgrad train: the defaults list's order is the override order (later entries win).
+# Every key and its default is in rlgrad/config.py (the schema, first below); an option file of a
+# group states only what choosing it changes. Command-line overrides win over all of them.
+defaults:
+  - train_schema        # rlgrad/config.py: every key, typed, with its default
+  - env: cartpole
+  - model: actor_critic
+  - parallel: none
+  - algo: a2c           # an algorithm may change the model, env.num_envs and parallel defaults
+  - _self_
+  - optional experiment: null
+  - optional hparams_search: null
+
+hydra:
+  run:
+    dir: outputs/${algo.name}-${env.name}/${now:%Y-%m-%d_%H-%M-%S-%f}
+  sweep:
+    dir: outputs/multirun/${now:%Y-%m-%d_%H-%M-%S-%f}
+    subdir: ${hydra.job.num}
+  job:
+    chdir: false
+  help:
+    app_name: rlgrad train
+    header: |
+      rlgrad train [OVERRIDES]: train a policy; any Hydra override works, e.g.
+        rlgrad train algo=reinforce env=acrobot seed=3 algo.lr=3e-4
+        rlgrad train -m algo=a2c,nstep seed=0,1,2
+    footer: |
+      See README.md for every key.

@@ -1,0 +1,102 @@
+"""The one update step: collect -> losses -> backward -> exchange -> clip -> check -> step -> UpdateStats.
+
+A single process, every sync rank and every Hogwild worker run this same :meth:`Learner.update`;
+they differ only in their world (what ``exchange`` does with the gradients) and, for Hogwild, in
+an optimizer whose state lives in shared memory.
+
+The interface a :class:`~rlgrad.trainer.Trainer` drives (``start``, ``update``, ``eval_policy``,
+``stop``, ``state_dict``, ``load_state_dict``, ``close``, ``policy``, ``workers``) is small on purpose: the
+Hogwild launcher implements it too, over its workers' reports.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+
+from rlgrad import checkpoint
+from rlgrad.build import Agent
+from rlgrad.envs.state import get_env_state, set_env_state
+from rlgrad.errors import Diverged
+from rlgrad.optim import Optimizer
+from rlgrad.stats import UpdateStats
+from rlgrad.world import LocalWorld, World
+
+# Terms that may be NaN in a healthy run (explained variance of a constant return).
+MAY_BE_NAN = ("explained_variance",)
+
+
+def check_finite(values: dict[str, float], where: str) -> None:
+    """Raise :class:`Diverged` naming the first NaN or infinite term (before it reaches the weights)."""
+    for name, value in values.items():
+        if not math.isfinite(value) and name not in MAY_BE_NAN:
+            raise Diverged(f"losses/{name} became {value} {where}: lower algo.lr or set algo.max_grad_norm; "
+                           "the last good checkpoint is kept")
+
+
+class Learner:
+    """Updates ``agent.policy`` from the agent's own experience."""
+
+    def __init__(self, agent: Agent, optimizer: Optimizer, max_grad_norm: float | None,
+                 world: World | None = None, rank: int = 0):
+        self.agent = agent
+        self.policy = agent.policy
+        self.optimizer = optimizer
+        self.max_norm = math.inf if max_grad_norm is None else max_grad_norm
+        self.world = world or LocalWorld()
+        self.rank = rank
+        self.workers = self.world.size
+        self.parameters = list(self.policy.parameters())
+
+    def start(self) -> None:
+        """Called once before the first update (the Hogwild launcher starts its workers here)."""
+
+    def update(self, at_step: int = 0, stop: bool = False) -> UpdateStats:
+        """One update; ``stop``: this process asks to stop (the returned ``stop`` is the world's)."""
+        batch = self.agent.algorithm.collect()
+        terms = self.agent.algorithm.losses(batch)
+        loss = terms.pop("loss")
+        self.optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        local = UpdateStats(steps=batch.steps, updates=1, returns=list(batch.episodes.returns),
+                            lengths=list(batch.episodes.lengths), workers=[self.rank] * len(batch.episodes.returns),
+                            stop=stop)
+        stats = self.world.exchange(self.parameters, local)
+        grad_norm = torch.nn.utils.clip_grad_norm_(self.parameters, self.max_norm, foreach=True)
+        values = {"loss": float(loss.detach()), **{k: float(v) for k, v in terms.items()}, "grad_norm": float(grad_norm)}
+        check_finite(values, f"at step {at_step}" + (f" in worker {self.rank}" if self.rank else ""))
+        self.optimizer.step()
+        stats.terms = values
+        return stats
+
+    def eval_policy(self) -> torch.nn.Module:
+        """The weights to evaluate now: the live policy (nothing changes it during an evaluation)."""
+        return self.policy
+
+    def stop(self) -> UpdateStats:
+        """Stop learning; returns what arrived meanwhile (nothing: this learner stops between updates)."""
+        return UpdateStats()
+
+    def state_dict(self) -> dict:
+        envs = self.agent.envs
+        return {
+            "model": self.policy.state_dict(),
+            "optimizer": self.optimizer.state_dict(),
+            "rng": checkpoint.rng_state(),
+            "collector": self.agent.collector.state_dict(),
+            "env_state": get_env_state(envs),
+            "spaces": {"observation": str(envs.single_observation_space), "action": str(envs.single_action_space)},
+        }
+
+    def load_state_dict(self, payload: dict) -> bool:
+        """Restore a checkpoint; returns whether the envs were restored (if not, they start new episodes)."""
+        self.policy.load_state_dict(payload["model"])
+        self.optimizer.load_state_dict(payload["optimizer"])
+        checkpoint.set_rng_state(payload["rng"])
+        restored = set_env_state(self.agent.envs, payload.get("env_state"))
+        self.agent.collector.load_state_dict(payload["collector"], env_restored=restored)
+        return restored
+
+    def close(self) -> None:
+        self.agent.close()

@@ -1,0 +1,76 @@
+"""Sync runs launched on this machine: ``parallel.workers`` spawned ranks, averaged gradients.
+
+Every rank is a full learner with its own envs and an identical replica of the policy (same seed,
+same initial weights, env seeds offset by rank); each update's one collective averages the
+gradients (:class:`~rlgrad.parallel.world.TorchWorld`), and every replica takes the same optimizer
+step on the same averaged gradient, so the replicas stay bit-identical without sending weights.
+Rank 0 writes the run directory and hands its summary back over its pipe (the final report's
+``result``), whether the run ended well or not. The launching process holds the rendezvous store.
+"""
+
+from __future__ import annotations
+
+import logging
+from datetime import timedelta
+from pathlib import Path
+
+import torch.distributed as dist
+
+from rlgrad import rundir
+from rlgrad.config import TrainConfig, to_container
+from rlgrad.errors import RunInterrupted, WorkerFailed
+from rlgrad.parallel.workers import WorkerGroup, WorkerLink, forwarding_signals, pin_gloo_to_loopback
+from rlgrad.parallel.world import init_local
+from rlgrad.trainer import train_rank
+
+log = logging.getLogger("rlgrad")
+
+
+def rank_payload(payload: dict | None, rank: int) -> dict | None:
+    """What rank ``rank`` resumes from: rank 0's checkpoint, without rank 0's env state."""
+    if payload is None or rank == 0:
+        return payload
+    return {**payload, "env_state": None}
+
+
+def _rank(rank: int, nprocs: int, link: WorkerLink, store_port: int, config: TrainConfig, run_dir: str,
+          resume_payload: dict | None) -> None:
+    pin_gloo_to_loopback()
+    world = init_local(rank, nprocs, store_port, config.device)
+
+    def keep(summary: dict) -> None:
+        link.result = summary
+
+    train_rank(config, Path(run_dir), world, rank_payload(resume_payload, rank), on_summary=keep)
+
+
+def launch(config: TrainConfig, run_dir: Path, resume_payload: dict | None = None) -> dict:
+    """Spawn the ranks; returns rank 0's summary (or raises how the run ended)."""
+    workers = config.parallel.workers
+    # The parent holds the rendezvous store: its port is bound before any worker needs it.
+    store = dist.TCPStore("127.0.0.1", 0, workers, is_master=True, wait_for_workers=False,
+                          timeout=timedelta(seconds=60))
+    group = WorkerGroup(_rank, (store.port, config, str(run_dir), resume_payload), workers, label="sync worker")
+    with forwarding_signals(group):  # also around close(): a late Ctrl-C must not orphan a worker
+        try:
+            group.start()
+            group.join()
+        except WorkerFailed as exc:
+            _record_failure(group, config, run_dir, str(exc))
+            raise
+        finally:
+            group.close()
+    first = group.reports.get(0)
+    if all(group.reports.get(r) is not None and group.reports[r].kind == "done" for r in range(workers)):
+        return first.result  # even if a signal came as they finished
+    raise RunInterrupted(group.interrupted_by())
+
+
+def _record_failure(group: WorkerGroup, config: TrainConfig, run_dir: Path, error: str) -> None:
+    """Rank 0's failed summary (with its counters) gets the root cause; if rank 0 wrote none
+    (it was killed), a failed summary is written from the config."""
+    first = group.reports.get(0)
+    summary = first.result if first is not None and isinstance(first.result, dict) else None
+    if summary is None:
+        summary = rundir.failed_summary(to_container(config), error)
+    rundir.write_summary(run_dir, {**summary, "status": "failed", "error": error})

@@ -1,0 +1,66 @@
+"""The run directory: every file name in one place, and ``summary.json`` read and written.
+
+``outputs/<algo>-<env>/<date>_<time>/`` (a sweep: ``outputs/multirun/<date>_<time>/<n>/``) holds
+the resolved config, the metric files, TensorBoard events, checkpoints and the summary.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from rlgrad.atomic import atomic_write
+
+CONFIG = Path(".hydra") / "config.yaml"
+OVERRIDES = Path(".hydra") / "overrides.yaml"
+METRICS = "metrics.csv"
+EVAL = "eval.csv"
+TENSORBOARD = "tb"
+CHECKPOINTS = "checkpoints"
+LAST = "last.pt"
+BEST = "best.pt"
+SUMMARY = "summary.json"
+TRAIN_LOG = "train.log"
+
+FINISHED = ("completed", "solved")
+
+
+def is_run_dir(path: str | Path) -> bool:
+    return (Path(path) / CONFIG).is_file()
+
+
+def checkpoint_path(run_dir: str | Path, name: str = LAST) -> Path:
+    return Path(run_dir) / CHECKPOINTS / name
+
+
+def write_summary(run_dir: str | Path, summary: dict) -> None:
+    text = json.dumps(summary, indent=2) + "\n"
+    atomic_write(Path(run_dir) / SUMMARY, lambda f: f.write(text.encode()))
+
+
+def read_summary(run_dir: str | Path) -> dict | None:
+    """The run's summary, or None when it has none (still running, or killed) or it is unreadable."""
+    try:
+        return json.loads((Path(run_dir) / SUMMARY).read_text())
+    except (OSError, ValueError):
+        return None
+
+
+def failed_summary(cfg_like: dict, error: str) -> dict:
+    """The summary of a run that failed before its trainer existed (nothing was trained)."""
+    return {
+        "status": "failed", "algo": (cfg_like.get("algo") or {}).get("name"),
+        "env": (cfg_like.get("env") or {}).get("id"), "seed": cfg_like.get("seed"),
+        "env_steps": 0, "episodes": 0, "wall_seconds": 0.0, "final_eval_return": None,
+        "best_eval_return": None, "solved_at_step": None, "error": error,
+    }
+
+
+def save_config_if_missing(run_dir: Path, config_dict: dict) -> None:
+    """Hydra writes ``.hydra/config.yaml``; a run started from Python without Hydra gets one too."""
+    path = Path(run_dir) / CONFIG
+    if not path.exists():
+        from omegaconf import OmegaConf
+
+        path.parent.mkdir(parents=True, exist_ok=True)
+        OmegaConf.save(OmegaConf.create(config_dict), path)

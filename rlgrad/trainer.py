@@ -1,0 +1,330 @@
+"""The training loop, the same for every algorithm and every process layout.
+
+``update -> log -> evaluate -> checkpoint`` until the budget is spent, the evaluation reaches
+``stop_return`` or a signal arrives; then the summary. The loop drives a *learner* (one process's
+:class:`~rlgrad.learner.Learner`, or the Hogwild launcher's stand-in for its workers) and a
+*world* (who writes the run directory, how rank 0's decisions reach the other ranks); it knows
+nothing of processes beyond that.
+"""
+
+from __future__ import annotations
+
+import logging
+import signal
+import time
+from collections import deque
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from rlgrad import rundir
+from rlgrad.build import build_agent, build_optimizer, eval_seed, resolve_device
+from rlgrad.checkpoint import CheckpointRotation
+from rlgrad.config import TrainConfig, resolve_stop_return, to_container
+from rlgrad.errors import RunInterrupted, TrainingFailed
+from rlgrad.learner import Learner
+from rlgrad.metrics import MetricSink, Progress
+from rlgrad.stats import UpdateStats
+from rlgrad.world import LocalWorld, World
+
+log = logging.getLogger("rlgrad")
+
+
+@dataclass
+class Counters:
+    env_steps: int = 0
+    episodes: int = 0
+    updates: int = 0
+    evaluations: int = 0
+    last_eval_step: int = -1
+    wall_seconds: float = 0.0  # spent before this process started (resumed runs)
+    eval_seconds: float = 0.0
+    best_eval_return: float | None = None
+    final_eval_return: float | None = None
+    final_eval_std: float | None = None
+    solved_at_step: int | None = None
+    solved_at_episode: int | None = None
+    solved_at_seconds: float | None = None
+
+
+class Schedule:
+    """Events every N env steps (log, eval, checkpoint), derived from the step count alone, so a
+    resumed run may be given a new schedule and nothing about it is saved."""
+
+    def __init__(self, intervals: dict[str, int], step: int):
+        self.intervals = intervals
+        self.next = {name: self._after(name, step) for name in intervals}
+
+    def _after(self, name: str, step: int) -> int | None:
+        every = self.intervals[name]
+        return (step // every + 1) * every if every else None
+
+    def due(self, name: str, step: int) -> bool:
+        """Whether ``name`` is due at ``step``; if so it is scheduled again after ``step``."""
+        upcoming = self.next[name]
+        if upcoming is None or step < upcoming:
+            return False
+        self.next[name] = self._after(name, step)
+        return True
+
+
+class SignalWatch:
+    """While inside: SIGINT / SIGTERM are recorded (the loop stops after the current update); a
+    second SIGINT raises KeyboardInterrupt at once. Outside the main thread it does nothing."""
+
+    def __init__(self):
+        self.received: int | None = None
+        self.previous: dict = {}
+
+    def _handler(self, signum, _frame) -> None:
+        if self.received is not None and signum == signal.SIGINT:
+            raise KeyboardInterrupt  # a second Ctrl-C: stop at once
+        self.received = signum
+        log.warning("%s received: finishing the current update, then saving", signal.Signals(signum).name)
+
+    def __enter__(self) -> SignalWatch:
+        try:
+            for signum in (signal.SIGINT, signal.SIGTERM):
+                self.previous[signum] = signal.signal(signum, self._handler)
+        except ValueError:  # not the main thread (some launchers): keep the default handlers
+            pass
+        return self
+
+    def __exit__(self, *exc) -> None:
+        for signum, old in self.previous.items():
+            signal.signal(signum, old)
+
+
+class Trainer:
+    def __init__(self, config: TrainConfig, run_dir: Path, learner, world: World | None = None, on_summary=None):
+        """``on_summary(summary)`` is called once rank 0 has written ``summary.json`` (a parallel
+        run's launcher learns the outcome that way, whether the run ended well or not)."""
+        self.config = config
+        self.run_dir = Path(run_dir)
+        self.learner = learner
+        self.world = world or LocalWorld()
+        self.is_main = self.world.is_main
+        self.stop_return = resolve_stop_return(config)
+        self.device = resolve_device(config.device)
+        self.counters = Counters()
+        self.pending = UpdateStats()  # since the last metrics.csv row
+        self.recent_returns: deque = deque(maxlen=100)  # the progress display's running mean
+        # Rank 0 alone touches the run directory (its rotation also clears temp files of a killed writer).
+        self.checkpoints = (CheckpointRotation(self.run_dir / rundir.CHECKPOINTS, config.checkpoint.keep)
+                            if self.is_main else None)
+        self.on_summary = on_summary
+        self.evaluator = None  # built at the first evaluation
+        self.evaluated = None  # the policy the last evaluation saw
+        self.sink: MetricSink | None = None
+        self.progress: Progress | None = None
+        self.started = time.monotonic()
+        self.start_steps = 0
+
+    # ---- state -------------------------------------------------------------------------------
+    def payload(self, policy: torch.nn.Module | None = None) -> dict:
+        """A checkpoint of the run; ``policy``: weights to save instead of the learner's own."""
+        payload = {
+            **self.learner.state_dict(),
+            "counters": asdict(self.counters) | {"wall_seconds": self.wall_seconds()},
+            "pending": self.pending.to_dict(),
+            "config": to_container(self.config),
+        }
+        if policy is not None and policy is not self.learner.policy:
+            payload["model"] = policy.state_dict()
+        return payload
+
+    def load_state_dict(self, payload: dict) -> None:
+        restored = self.learner.load_state_dict(payload)
+        if payload.get("env_state") is not None and not restored:
+            log.warning("env '%s' state cannot be restored: resumed episodes restart from a reset", self.config.env.id)
+        self.counters = Counters(**payload["counters"])
+        self.pending = UpdateStats.from_dict(payload["pending"])
+
+    def wall_seconds(self) -> float:
+        return self.counters.wall_seconds + (time.monotonic() - self.started)
+
+    def sps(self) -> float:
+        elapsed = time.monotonic() - self.started
+        return (self.counters.env_steps - self.start_steps) / elapsed if elapsed > 0 else 0.0
+
+    # ---- loop --------------------------------------------------------------------------------
+    def run(self, resume_payload: dict | None = None) -> dict:
+        cfg = self.config
+        if resume_payload is not None:
+            self.load_state_dict(resume_payload)
+        step = self.counters.env_steps
+        self.schedule = Schedule({"log": cfg.log_every_steps, "eval": cfg.eval.every_steps,
+                                  "checkpoint": cfg.checkpoint.every_steps}, step)
+        if self.is_main:
+            self.sink = MetricSink(self.run_dir, resume_step=step if resume_payload is not None else None)
+            self.progress = Progress(cfg.total_steps, cfg.progress, start_step=step)
+        status, error, failure = "completed", None, None
+        with SignalWatch() as signals:
+            try:
+                self.learner.start()
+                self.started, self.start_steps = time.monotonic(), self.counters.env_steps
+                while self.counters.env_steps < cfg.total_steps:
+                    stats = self.learner.update(at_step=self.counters.env_steps, stop=signals.received is not None)
+                    self.record(stats)
+                    step = self.counters.env_steps
+                    if self.is_main and self.schedule.due("log", step):
+                        self.log_row()
+                    if self.schedule.due("eval", step) and self.evaluate():
+                        status = "solved"
+                        break
+                    if self.schedule.due("checkpoint", step) and self.is_main:
+                        self.checkpoints.save_periodic(step, self.payload())
+                    if stats.stop:
+                        status = "interrupted"
+                        break
+                else:
+                    if self.counters.last_eval_step != self.counters.env_steps and self.evaluate():
+                        status = "solved"
+            except TrainingFailed as exc:
+                status, error, failure = "failed", str(exc), exc
+            except BaseException as exc:
+                # A crash, a full disk or a second Ctrl-C: record it, keep the checkpoints as they are.
+                if isinstance(exc, KeyboardInterrupt):
+                    status, error = "interrupted", "stopped at once by a second SIGINT; the last checkpoint is kept"
+                else:
+                    status, error = "failed", f"{type(exc).__name__}: {exc}"
+                try:
+                    self.finish(status, error, save=False)
+                except Exception as finish_exc:  # the disk may be what failed: do not hide the first error
+                    log.error("could not write the summary: %s", finish_exc)
+                raise
+            finally:
+                if self.evaluator is not None:
+                    self.evaluator.close()
+            summary = self.finish(status, error, save=status != "failed")
+        if status == "interrupted":
+            raise RunInterrupted(signals.received or signal.SIGINT)
+        if failure is not None:
+            raise failure
+        return summary
+
+    def record(self, stats: UpdateStats) -> None:
+        """Count an update's steps and episodes, keep them for the next row, show progress."""
+        c = self.counters
+        c.env_steps += stats.steps
+        c.episodes += len(stats.returns)
+        c.updates += stats.updates
+        self.pending.add(stats)
+        self.recent_returns.extend(stats.returns)
+        if self.progress is not None:
+            recent = float(np.mean(self.recent_returns)) if self.recent_returns else float("nan")
+            self.progress.update(c.env_steps, c.episodes, recent, self.sps(), c.final_eval_return)
+
+    def log_row(self) -> None:
+        pending = self.pending
+        row = {
+            "step": self.counters.env_steps,
+            "episode": self.counters.episodes,
+            "update": self.counters.updates,
+            "episode_return": float(np.mean(pending.returns)) if pending.returns else None,
+            "episode_length": float(np.mean(pending.lengths)) if pending.lengths else None,
+            **pending.mean_terms(),
+            "sps": self.sps(),
+            "wall_seconds": self.wall_seconds(),
+        }
+        self.sink.log(row)
+        self.pending = UpdateStats()
+
+    def evaluate(self) -> bool:
+        """Evaluate on rank 0 and tell every rank whether the run is solved."""
+        c = self.counters
+        c.last_eval_step = c.env_steps
+        solved = False
+        if self.is_main:
+            eval_start = time.monotonic()
+            policy = self.learner.eval_policy()
+            if self.evaluator is None:
+                from rlgrad.evaluation import Evaluator
+
+                self.evaluator = Evaluator(self.config.env, self.config.eval.episodes, self.device)
+            result = self.evaluator.evaluate(policy, self.config.eval.deterministic,
+                                             eval_seed(self.config.seed, c.evaluations))
+            c.eval_seconds += time.monotonic() - eval_start
+            c.final_eval_return, c.final_eval_std = result.mean, result.std
+            self.evaluated = policy
+            self.sink.log_eval(c.env_steps, result.mean, result.std, len(result.returns))
+            if c.best_eval_return is None or result.mean > c.best_eval_return:
+                c.best_eval_return = result.mean
+                self.checkpoints.save_best(self.payload(policy))
+            solved = self.stop_return is not None and result.mean >= self.stop_return
+            if solved and c.solved_at_step is None:
+                c.solved_at_step, c.solved_at_episode, c.solved_at_seconds = c.env_steps, c.episodes, self.wall_seconds()
+        c.evaluations += 1
+        return self.world.broadcast_flag(solved)
+
+    def summary(self, status: str, error: str | None) -> dict:
+        c = self.counters
+        wall = self.wall_seconds()
+        return {
+            "status": status,
+            "algo": self.config.algo.name,
+            "env": self.config.env.id,
+            "seed": self.config.seed,
+            "env_steps": c.env_steps,
+            "episodes": c.episodes,
+            "updates": c.updates,
+            "wall_seconds": round(wall, 3),
+            "final_eval_return": c.final_eval_return,
+            "final_eval_std": c.final_eval_std,
+            "best_eval_return": c.best_eval_return,
+            "stop_return": self.stop_return,
+            "solved_at_step": c.solved_at_step,
+            "solved_at_episode": c.solved_at_episode,
+            "solved_at_seconds": None if c.solved_at_seconds is None else round(c.solved_at_seconds, 3),
+            "sps": round(c.env_steps / max(wall, 1e-9), 1),
+            "train_sps": round(c.env_steps / max(wall - c.eval_seconds, 1e-9), 1),
+            "workers": self.learner.workers,
+            "error": error,
+        }
+
+    def finish(self, status: str, error: str | None, save: bool) -> dict:
+        """Stop the learner, write the last row, checkpoint and summary; returns the summary."""
+        self.record(self.learner.stop())
+        if status == "solved" and self.evaluated is not None and self.evaluated is not self.learner.policy:
+            self.learner.policy.load_state_dict(self.evaluated.state_dict())  # the weights that solved it
+        summary = self.summary(status, error)
+        if not self.is_main:
+            return summary
+        if self.pending.updates and status in rundir.FINISHED:
+            # An interrupted run keeps its partial row in the checkpoint: resuming completes it.
+            self.log_row()
+        if save:
+            self.checkpoints.save_last(self.payload())
+        if self.sink is not None:
+            try:
+                self.sink.log_hparams(self.config, summary)
+            finally:
+                self.sink.close()
+        if self.progress is not None:
+            self.progress.close()
+        rundir.write_summary(self.run_dir, summary)
+        if self.on_summary is not None:
+            self.on_summary(summary)
+        return summary
+
+
+def build_trainer(config: TrainConfig, run_dir: Path, world: World | None = None, on_summary=None) -> Trainer:
+    """This process's learner (its agent, optimizer and world) under a trainer for ``run_dir``."""
+    world = world or LocalWorld()
+    torch.set_num_threads(config.torch_threads)
+    agent = build_agent(config, world.rank, resolve_device(config.device))
+    learner = Learner(agent, build_optimizer(config.algo, agent.policy.parameters()), config.algo.max_grad_norm,
+                      world, world.rank)
+    return Trainer(config, run_dir, learner, world, on_summary)
+
+
+def train_rank(config: TrainConfig, run_dir: Path, world: World | None = None,
+               resume_payload: dict | None = None, on_summary=None) -> dict:
+    """Build this process's trainer and run it into ``run_dir``; returns the summary."""
+    trainer = build_trainer(config, run_dir, world, on_summary)
+    try:
+        return trainer.run(resume_payload)
+    finally:
+        trainer.learner.close()

@@ -1,0 +1,42 @@
+"""The processes of a run, as the learner and the trainer see them: a *world* of ``size`` ranks.
+
+Two operations cross processes: :meth:`exchange` (once per update: average the gradients, total
+the env steps, gather the finished episodes, agree on a stop) and :meth:`broadcast_flag` (rank
+0's decision after an evaluation). :class:`LocalWorld` is one process; the torch.distributed
+world of parallel runs (``rlgrad.parallel.world.TorchWorld``) packs an exchange into one
+collective.
+"""
+
+from __future__ import annotations
+
+from typing import Protocol
+
+import torch
+
+from rlgrad.stats import UpdateStats
+
+
+class World(Protocol):
+    rank: int
+    size: int
+    is_main: bool
+
+    def exchange(self, params: list[torch.Tensor], local: UpdateStats) -> UpdateStats:
+        """Average ``params``' gradients in place; return ``local`` with the world's total steps,
+        every rank's episodes and ``stop`` true if any rank asked to stop (the loss terms stay
+        this rank's)."""
+
+    def broadcast_flag(self, flag: bool) -> bool:
+        """Rank 0's ``flag``, on every rank."""
+
+
+class LocalWorld:
+    rank = 0
+    size = 1
+    is_main = True
+
+    def exchange(self, params: list[torch.Tensor], local: UpdateStats) -> UpdateStats:
+        return local
+
+    def broadcast_flag(self, flag: bool) -> bool:
+        return flag

@@ -33,7 +33,9 @@ class EnvConfig:
     id: str = MISSING  # any registered gymnasium id (an env option sets it)
     name: str = MISSING  # short name used in the run directory
     num_envs: int = 16  # parallel copies stepped together (one batched forward per step)
-    vectorization: str = "sync"  # sync | async | vector (the env's own numpy-vectorized version)
+    # auto (recorded as what it picked) | vector (the env's own numpy-vectorized version) | envpool
+    # (C++ batched envs, the fast extra) | sync (one process) | async (a process per env)
+    vectorization: str = "auto"
     max_episode_steps: int | None = None  # time limit; null keeps the env's registered limit
     solved: float | None = None  # return that counts as solving it (stop_return=solved)
     kwargs: dict[str, Any] = field(default_factory=dict)  # passed to gymnasium.make
@@ -111,6 +113,14 @@ class ParallelConfig:
 
 
 @dataclass
+class LoggerConfig:
+    # Each is switched on by choosing it: logger=[csv,tensorboard] (the default), logger=[csv,mlflow].
+    csv: bool = False  # metrics.csv, eval.csv, episodes.csv
+    tensorboard: bool = False  # tb/
+    strict: bool = False  # a tracker that fails stops the run (default: one warning, the other sinks go on)
+
+
+@dataclass
 class EvalConfig:
     every_steps: int = 5000  # env steps between evaluations (0: only at the end)
     episodes: int = 20
@@ -129,6 +139,7 @@ class TrainConfig:
     env: EnvConfig = field(default_factory=EnvConfig)
     model: ModelConfig = field(default_factory=ModelConfig)
     parallel: ParallelConfig = field(default_factory=ParallelConfig)
+    logger: LoggerConfig = field(default_factory=LoggerConfig)
     eval: EvalConfig = field(default_factory=EvalConfig)
     checkpoint: CheckpointConfig = field(default_factory=CheckpointConfig)
     seed: int = 0  # seeds python, numpy, torch and the envs (0 is a valid seed)
@@ -144,7 +155,7 @@ class TrainConfig:
 
 CHOICES = {
     "algo.mode": ("none", "sync", "async"),  # algo=da2c's alias of parallel.mode: named as the user wrote it
-    "env.vectorization": ("sync", "async", "vector"),
+    "env.vectorization": ("auto", "vector", "envpool", "sync", "async"),
     "model.activation": ("tanh", "relu", "leaky_relu", "elu", "gelu"),
     "model.critic_activation": ("none", "tanh"),
     "model.init": ("orthogonal", "default"),

@@ -14,6 +14,7 @@ from omegaconf import DictConfig
 
 from rlgrad import rundir
 from rlgrad.config import TrainConfig, load_config, to_container
+from rlgrad.envs import resolve_vectorization
 from rlgrad.parallel import torchrun
 from rlgrad.parallel.launch import launch
 from rlgrad.trainer import train_rank
@@ -28,6 +29,8 @@ def train(cfg: DictConfig | Mapping | TrainConfig, run_dir: str | Path | None = 
     ``resume_payload`` (a checkpoint of this run) the run continues where it stopped.
     """
     config = cfg if isinstance(cfg, TrainConfig) else load_config(cfg)
+    # The backend auto stands for is recorded: the same config must step the same envs on resume.
+    config.env.vectorization = resolve_vectorization(config.env)
     if run_dir is None:
         from hydra.core.hydra_config import HydraConfig
 

@@ -25,7 +25,8 @@ from rlgrad.checkpoint import CheckpointRotation
 from rlgrad.config import TrainConfig, resolve_stop_return, to_container
 from rlgrad.errors import RunInterrupted, TrainingFailed
 from rlgrad.learner import Learner
-from rlgrad.metrics import MetricSink, Progress
+from rlgrad.progress import Progress
+from rlgrad.sinks import Sinks, build_sinks
 from rlgrad.stats import UpdateStats
 from rlgrad.world import LocalWorld, World
 
@@ -117,10 +118,11 @@ class Trainer:
         self.on_summary = on_summary
         self.evaluator = None  # built at the first evaluation
         self.evaluated = None  # the policy the last evaluation saw
-        self.sink: MetricSink | None = None
+        self.sinks: Sinks | None = None
         self.progress: Progress | None = None
         self.started = time.monotonic()
         self.start_steps = 0
+        self.saved_sinks: dict = {}  # the sinks' state in the checkpoint a resumed run starts from
 
     # ---- state -------------------------------------------------------------------------------
     def payload(self, policy: torch.nn.Module | None = None) -> dict:
@@ -130,6 +132,7 @@ class Trainer:
             "counters": asdict(self.counters) | {"wall_seconds": self.wall_seconds()},
             "pending": self.pending.to_dict(),
             "config": to_container(self.config),
+            "sinks": self.sinks.state() if self.sinks is not None else {},
         }
         if policy is not None and policy is not self.learner.policy:
             payload["model"] = policy.state_dict()
@@ -141,6 +144,7 @@ class Trainer:
             log.warning("env '%s' state cannot be restored: resumed episodes restart from a reset", self.config.env.id)
         self.counters = Counters(**payload["counters"])
         self.pending = UpdateStats.from_dict(payload["pending"])
+        self.saved_sinks = payload.get("sinks") or {}
 
     def wall_seconds(self) -> float:
         return self.counters.wall_seconds + (time.monotonic() - self.started)
@@ -158,7 +162,8 @@ class Trainer:
         self.schedule = Schedule({"log": cfg.log_every_steps, "eval": cfg.eval.every_steps,
                                   "checkpoint": cfg.checkpoint.every_steps}, step)
         if self.is_main:
-            self.sink = MetricSink(self.run_dir, resume_step=step if resume_payload is not None else None)
+            self.sinks = build_sinks(cfg, self.run_dir, step if resume_payload is not None else None,
+                                     self.saved_sinks)
             self.progress = Progress(cfg.total_steps, cfg.progress, start_step=step)
         status, error, failure = "completed", None, None
         with SignalWatch() as signals:
@@ -213,6 +218,11 @@ class Trainer:
         c.updates += stats.updates
         self.pending.add(stats)
         self.recent_returns.extend(stats.returns)
+        if self.sinks is not None and stats.returns:
+            first = c.episodes - len(stats.returns) + 1
+            self.sinks.log_episodes([
+                {"step": c.env_steps, "episode": first + i, "return": r, "length": n, "worker": w}
+                for i, (r, n, w) in enumerate(zip(stats.returns, stats.lengths, stats.workers, strict=True))])
         if self.progress is not None:
             recent = float(np.mean(self.recent_returns)) if self.recent_returns else float("nan")
             self.progress.update(c.env_steps, c.episodes, recent, self.sps(), c.final_eval_return)
@@ -229,7 +239,7 @@ class Trainer:
             "sps": self.sps(),
             "wall_seconds": self.wall_seconds(),
         }
-        self.sink.log(row)
+        self.sinks.log_row(row)
         self.pending = UpdateStats()
 
     def evaluate(self) -> bool:
@@ -249,7 +259,7 @@ class Trainer:
             c.eval_seconds += time.monotonic() - eval_start
             c.final_eval_return, c.final_eval_std = result.mean, result.std
             self.evaluated = policy
-            self.sink.log_eval(c.env_steps, result.mean, result.std, len(result.returns))
+            self.sinks.log_eval(c.env_steps, result.mean, result.std, len(result.returns))
             if c.best_eval_return is None or result.mean > c.best_eval_return:
                 c.best_eval_return = result.mean
                 self.checkpoints.save_best(self.payload(policy))
@@ -297,11 +307,11 @@ class Trainer:
             self.log_row()
         if save:
             self.checkpoints.save_last(self.payload())
-        if self.sink is not None:
+        if self.sinks is not None:
             try:
-                self.sink.log_hparams(self.config, summary)
+                self.sinks.finish(self.config, summary)
             finally:
-                self.sink.close()
+                self.sinks.close()
         if self.progress is not None:
             self.progress.close()
         rundir.write_summary(self.run_dir, summary)

@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 from rlgrad.config import CONFIG_DIR, compose_config  # noqa: F401  (re-exported for the tests)
-from rlgrad.metrics import WALL_COLUMNS
+from rlgrad.sinks import WALL_COLUMNS
 
 ROOT = Path(__file__).resolve().parent.parent
 SMOKE = ("experiment=smoke", "progress=none")

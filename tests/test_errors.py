@@ -32,7 +32,7 @@ BAD_TRAIN_ARGS = [
     (["algo=reinforce", "algo.returns=mc"], "algo.returns='mc' is not allowed"),
     (["env.id=CartPol-v1"], "unknown env.id 'CartPol-v1': did you mean CartPole-v1"),
     (["env.id=FrozenLake-v1", "env.vectorization=sync"], "unsupported observation space Discrete(16)"),
-    (["env.id=Pendulum-v1"], "no numpy-vectorized implementation"),
+    (["env.id=Pendulum-v1", "env.vectorization=vector"], "no numpy-vectorized implementation"),
     (["stop_return=high"], "stop_return='high' is invalid: give a number, 'solved' or null"),
     (["env.solved=null", "stop_return=solved"], "has no env.solved threshold"),
     (["algo=reinforce", "model=actor_critic"], "algo=reinforce trains a policy-only network: use model=mlp"),

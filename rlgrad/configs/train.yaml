@@ -7,6 +7,7 @@ defaults:
   - model: actor_critic
   - parallel: none
   - algo: a2c           # an algorithm may change the model, env.num_envs and parallel defaults
+  - logger: [csv, tensorboard]
   - _self_
   - optional experiment: null
   - optional hparams_search: null

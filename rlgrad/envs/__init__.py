@@ -14,6 +14,15 @@ from rlgrad.errors import ConfigError
 _VECTORIZATION_MODES = {"sync": "sync", "async": "async", "vector": "vector_entry_point"}
 
 
+def resolve_vectorization(cfg: EnvConfig) -> str:
+    """The backend ``env.vectorization=auto`` stands for with this env: the env's own
+    numpy-vectorized implementation where it has one, else sync. Other values are kept."""
+    if cfg.vectorization != "auto":
+        return cfg.vectorization
+    spec = check_env_id(cfg.id)
+    return "vector" if spec.vector_entry_point is not None else "sync"
+
+
 def check_env_id(env_id: str) -> gym.envs.registration.EnvSpec:
     """The spec of a registered id, or a ConfigError suggesting the closest registered names."""
     try:
@@ -38,7 +47,7 @@ def make_vec_env(cfg: EnvConfig, num_envs: int, render_mode: str | None = None) 
     one) and fails clearly for envs that have none.
     """
     spec = check_env_id(cfg.id)
-    mode = cfg.vectorization
+    mode = resolve_vectorization(cfg)
     if mode == "vector" and spec.vector_entry_point is None:
         raise ConfigError(
             f"env.vectorization=vector but '{cfg.id}' has no numpy-vectorized implementation: "

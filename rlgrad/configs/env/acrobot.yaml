@@ -1,4 +1,3 @@
 name: acrobot
 id: Acrobot-v1
-vectorization: sync
 solved: -100

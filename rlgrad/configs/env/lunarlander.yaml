@@ -1,4 +1,3 @@
 name: lunarlander
 id: LunarLander-v3
-vectorization: sync
 solved: 200

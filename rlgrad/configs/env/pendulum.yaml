@@ -1,4 +1,3 @@
 name: pendulum
 id: Pendulum-v1
-vectorization: sync
 solved: -200

@@ -1,0 +1,2 @@
+# metrics.csv, eval.csv and episodes.csv in the run directory (what rlgrad report reads).
+csv: true

@@ -1,0 +1,114 @@
+"""Where a run's metrics go: the sinks named by ``logger=[csv,tensorboard,...]``, fanned out by :class:`Sinks`.
+
+Every sink gets the same calls (``log_row``, ``log_eval``, ``log_episodes``, ``finish``) and uses
+the same names: the ``metrics.csv`` columns, as TensorBoard tags (:func:`tag_for`) in every tracker.
+Only rank 0 of a run has sinks. A resumed run passes each sink the step of its checkpoint (rows
+and points past it are dropped, as the run writes them again) and the state the sink saved in
+the checkpoint (a tracker's run id, so the run continues the same tracker run).
+
+A tracker (MLflow, W&B) that fails gives one warning line and is dropped, and the run goes on with
+the other sinks, unless ``logger.strict=true``. The run's own files (CSV, TensorBoard) are never
+dropped: a full disk is an error.
+"""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+
+from rlgrad.errors import TrainingFailed
+
+log = logging.getLogger("rlgrad")
+
+# metrics.csv column -> tag (CleanRL's namespaced tags); loss terms go under losses/.
+TAGS = {
+    "episode_return": "charts/episodic_return",
+    "episode_length": "charts/episodic_length",
+    "sps": "charts/sps",
+    "episode": "charts/episodes",
+}
+NOT_LOGGED_AS_TAGS = ("step", "wall_seconds", "update")
+WALL_COLUMNS = ("sps", "wall_seconds")  # the only metrics.csv columns that differ between identical runs
+SINK_NAMES = ("csv", "tensorboard", "mlflow", "wandb")
+
+
+def tag_for(column: str) -> str:
+    return TAGS.get(column, f"losses/{column}")
+
+
+def scalar_tags(row: dict) -> dict[str, float]:
+    """A metrics.csv row as ``{tag: value}``: numbers only, finite only."""
+    import math
+
+    return {tag_for(k): float(v) for k, v in row.items()
+            if k not in NOT_LOGGED_AS_TAGS and isinstance(v, (int, float)) and not isinstance(v, bool)
+            and math.isfinite(v)}
+
+
+class Sinks:
+    """Every sink of the run behind one object; trackers that fail are dropped with a warning."""
+
+    def __init__(self, sinks: list, strict: bool = False):
+        self.sinks = sinks
+        self.strict = strict
+
+    def _each(self, method: str, *args) -> None:
+        for sink in list(self.sinks):
+            try:
+                getattr(sink, method)(*args)
+            except Exception as exc:
+                if not getattr(sink, "tracker", False):
+                    raise  # the run's own files: a full disk is the run's failure
+                if self.strict:
+                    raise TrainingFailed(f"logger {sink.name} failed ({type(exc).__name__}: "
+                                         f"{str(exc).splitlines()[0] if str(exc) else ''}); logger.strict=true") from exc
+                log.warning("logger %s failed and is dropped for the rest of the run (%s: %s); "
+                            "logger.strict=true makes this an error", sink.name, type(exc).__name__,
+                            str(exc).splitlines()[0] if str(exc) else "")
+                self.sinks.remove(sink)
+                with_close = getattr(sink, "close", None)
+                if with_close is not None:
+                    try:
+                        with_close()
+                    except Exception:  # noqa: BLE001 - it has failed already
+                        pass
+
+    def log_row(self, row: dict) -> None:
+        """One metrics.csv row (``step`` first)."""
+        self._each("log_row", row)
+
+    def log_eval(self, step: int, mean: float, std: float, episodes: int) -> None:
+        self._each("log_eval", step, mean, std, episodes)
+
+    def log_episodes(self, rows: list[dict]) -> None:
+        """Finished training episodes: ``step, episode, return, length, worker`` each."""
+        if rows:
+            self._each("log_episodes", rows)
+
+    def finish(self, config, summary: dict) -> None:
+        """The run's end: hyperparameters / params and the summary's values."""
+        self._each("finish", config, summary)
+
+    def state(self) -> dict:
+        """What each sink needs to continue after a resume (saved in the checkpoint)."""
+        return {sink.name: sink.state() for sink in self.sinks if hasattr(sink, "state")}
+
+    def close(self) -> None:
+        for sink in self.sinks:
+            sink.close()
+        self.sinks = []
+
+
+def build_sinks(config, run_dir: Path, resume_step: int | None = None, saved: dict | None = None) -> Sinks:
+    """The sinks ``config.logger`` names, for ``run_dir``; ``resume_step`` and ``saved`` on resume."""
+    from rlgrad.sinks.files import CsvSink
+    from rlgrad.sinks.tensorboard import TensorBoardSink
+
+    chosen = config.logger
+    saved = saved or {}
+    sinks: list = []
+    if chosen.csv:
+        sinks.append(CsvSink(run_dir, resume_step))
+    if chosen.tensorboard:
+        sinks.append(TensorBoardSink(run_dir, resume_step))
+    return Sinks(sinks, strict=chosen.strict)

@@ -1,0 +1,159 @@
+"""The shape of the code: no import circles, no private overrides, the optimizer kernels, the
+built-in envs registered on import, no compiler import on the training path."""
+
+import ast
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+
+from conftest import ROOT
+from rlgrad.optim import Optimizer
+
+PACKAGE = ROOT / "rlgrad"
+
+
+def module_name(path: Path, root: Path) -> str:
+    parts = list(path.relative_to(root).with_suffix("").parts)
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+def module_level_imports(path: Path, root: Path, modules: set[str]) -> set[str]:
+    """The package's modules that a module imports when it is imported (not inside functions)."""
+    name = module_name(path, root)
+    package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+    found = set()
+    for node in ast.parse(path.read_text()).body:  # top-level statements only
+        if isinstance(node, ast.Import):
+            targets = [alias.name for alias in node.names]
+        elif isinstance(node, ast.ImportFrom):
+            base = node.module or ""
+            if node.level:
+                kept = package.split(".")[:len(package.split(".")) - node.level + 1]
+                base = ".".join(kept + ([base] if base else []))
+            targets = [base] + [f"{base}.{alias.name}" for alias in node.names]
+        else:
+            continue
+        for target in targets:
+            # "from rlgrad.parallel import torchrun" imports rlgrad.parallel.torchrun (and the package)
+            while target and target not in modules:
+                target = target.rpartition(".")[0]
+            if target and target != name:
+                found.add(target)
+    return found
+
+
+def import_cycles(package_dir: Path) -> list[list[str]]:
+    root = package_dir.parent
+    files = sorted(package_dir.rglob("*.py"))
+    modules = {module_name(p, root) for p in files}
+    graph = {module_name(p, root): module_level_imports(p, root, modules) for p in files}
+    state: dict[str, int] = {}
+    cycles: list[list[str]] = []
+
+    def visit(node: str, stack: list[str]) -> None:
+        state[node] = 1
+        for target in sorted(graph[node]):
+            if state.get(target) == 1:
+                cycles.append(stack[stack.index(target):] + [target])
+            elif target not in state:
+                visit(target, [*stack, target])
+        state[node] = 2
+
+    for start in sorted(graph):
+        if start not in state:
+            visit(start, [start])
+    return cycles
+
+
+def test_no_module_level_import_cycle():
+    cycles = import_cycles(PACKAGE)
+    assert not cycles, "import cycles: " + "; ".join(" -> ".join(c) for c in cycles)
+
+
+def test_the_cycle_check_finds_a_cycle(tmp_path):
+    package = tmp_path / "pkg"
+    package.mkdir()
+    (package / "__init__.py").write_text("")
+    (package / "a.py").write_text("from pkg import b\n")
+    (package / "b.py").write_text("def f():\n    import pkg.c\n\nfrom . import c\n")
+    (package / "c.py").write_text("import pkg.a\n")
+    assert import_cycles(package) == [["pkg.a", "pkg.b", "pkg.c", "pkg.a"]]
+
+
+def classes_of(tree: ast.Module) -> dict[str, ast.ClassDef]:
+    return {node.name: node for node in ast.walk(tree) if isinstance(node, ast.ClassDef)}
+
+
+def test_no_subclass_overrides_a_private_method():
+    classes = {}
+    for path in PACKAGE.rglob("*.py"):
+        classes.update(classes_of(ast.parse(path.read_text())))
+
+    def methods(cls: ast.ClassDef) -> set[str]:
+        return {n.name for n in cls.body if isinstance(n, ast.FunctionDef | ast.AsyncFunctionDef)}
+
+    def ancestors(cls: ast.ClassDef):
+        for base in cls.bases:
+            name = base.id if isinstance(base, ast.Name) else getattr(base, "attr", None)
+            if name in classes:
+                yield classes[name]
+                yield from ancestors(classes[name])
+
+    offenders = []
+    for cls in classes.values():
+        private = {m for m in methods(cls) if m.startswith("_") and not m.startswith("__")}
+        for ancestor in ancestors(cls):
+            offenders += [f"{cls.name}.{m} overrides {ancestor.name}.{m}" for m in private & methods(ancestor)]
+    assert not offenders, offenders
+
+
+@pytest.mark.parametrize("kind", ["adam", "rmsprop"])
+def test_optimizer_kernels_match_torch_optim_bit_for_bit(kind):
+    torch.manual_seed(0)
+    ours = [torch.nn.Parameter(torch.randn(5, 3)), torch.nn.Parameter(torch.randn(3))]
+    theirs = [torch.nn.Parameter(p.detach().clone()) for p in ours]
+    ours_opt = Optimizer(ours, kind, lr=1e-2)
+    torch_cls = torch.optim.Adam if kind == "adam" else torch.optim.RMSprop
+    extra = {} if kind == "adam" else {"alpha": 0.99, "eps": 1e-5}
+    theirs_opt = torch_cls(theirs, lr=1e-2, foreach=True, **extra)
+    for step in range(5):
+        grads = [torch.randn_like(p) for p in ours]
+        if step == 2:
+            grads[1] = None  # a parameter without a gradient is skipped, its step count not advanced
+        for params in (ours, theirs):
+            for p, g in zip(params, grads, strict=True):
+                p.grad = None if g is None else g.clone()
+        ours_opt.step()
+        theirs_opt.step()
+        for a, b in zip(ours, theirs, strict=True):
+            assert torch.equal(a, b)
+    # The state dicts are interchangeable with torch.optim's.
+    saved = ours_opt.state_dict()
+    fresh = torch_cls(theirs, lr=1e-2, foreach=True, **extra)
+    fresh.load_state_dict(saved)
+    back = Optimizer([torch.nn.Parameter(p.detach().clone()) for p in ours], kind, lr=5.0)
+    back.load_state_dict(theirs_opt.state_dict())
+    assert back.lr == 1e-2
+    for entry, theirs_state in zip(back.state, theirs_opt.state.values(), strict=True):
+        for name, value in theirs_state.items():
+            assert torch.equal(entry[name], value)
+
+
+def test_import_rlgrad_registers_the_builtin_envs():
+    code = "import gymnasium as gym, rlgrad; env = gym.make('rlgrad/Gridworld-v0'); print(env.reset(seed=0)[0].shape)"
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, cwd="/")
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.strip() == "(64,)"
+
+
+def test_a_training_run_never_imports_the_compiler(tmp_path):
+    # torch.optim's classes import torch._dynamo (about a second of start-up); rlgrad's kernels do not.
+    code = (f"import sys; from rlgrad.train import train; "
+            f"train({{'total_steps': 200, 'eval': {{'episodes': 2}}, 'progress': 'none'}}, r'{tmp_path}'); "
+            f"print('torch._dynamo' in sys.modules)")
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert result.stdout.strip().splitlines()[-1] == "False"

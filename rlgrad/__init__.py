@@ -7,7 +7,9 @@ works in any script that imported rlgrad.
 __version__ = "0.1.0"
 
 BUILTIN_ENVS = {
-    "rlgrad/Gridworld-v0": {"entry_point": "rlgrad.envs.gridworld:GridworldEnv", "max_episode_steps": 50},
+    # The static board's best return: 6 steps at -1, then +10.
+    "rlgrad/Gridworld-v0": {"entry_point": "rlgrad.envs.gridworld:GridworldEnv", "max_episode_steps": 50,
+                            "reward_threshold": 4.0},
 }
 
 

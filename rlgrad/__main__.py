@@ -1,4 +1,4 @@
-from rlgrad.cli import main
+from rlgrad.cli import entry
 
 if __name__ == "__main__":
-    main()
+    entry()

@@ -8,9 +8,11 @@ user sees and the exit code come from :mod:`rlgrad.errors` (``describe``, ``exit
 
 from __future__ import annotations
 
+import atexit
 import importlib
 import os
 import sys
+import threading
 import warnings
 
 from rlgrad.errors import UserError, debugging, describe, exit_code, fail
@@ -40,8 +42,52 @@ COMMANDS = {
 }
 
 
+class PipeSafeStdout:
+    """stdout that outlives its reader: once a pipe's reader is gone (``rlgrad report | head -1``),
+    further output is dropped, like a Unix tool's. A closed stdout is no error of the command's:
+    a run goes on, and its exit code is the run's."""
+
+    def __init__(self, stream):
+        self.stream = stream
+        self.closed_pipe = False
+
+    def write(self, text: str) -> int:
+        if not self.closed_pipe:
+            try:
+                return self.stream.write(text)
+            except BrokenPipeError:
+                self._drop()
+        return len(text)
+
+    def flush(self) -> None:
+        if not self.closed_pipe:
+            try:
+                self.stream.flush()
+            except BrokenPipeError:
+                self._drop()
+
+    def _drop(self) -> None:
+        self.closed_pipe = True
+        # Python flushes the real stdout once more at exit: point it at /dev/null first.
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        try:
+            os.dup2(devnull, self.stream.fileno())
+        except (OSError, ValueError):
+            pass
+        finally:
+            os.close(devnull)
+
+    def isatty(self) -> bool:
+        return not self.closed_pipe and self.stream.isatty()
+
+    def __getattr__(self, name):
+        return getattr(self.stream, name)
+
+
 def main(argv: list[str] | None = None) -> None:
     argv = list(sys.argv[1:] if argv is None else argv)
+    if not isinstance(sys.stdout, PipeSafeStdout):
+        sys.stdout = PipeSafeStdout(sys.stdout)
     debug = "--debug" in argv or os.environ.get("HYDRA_FULL_ERROR") == "1"
     os.environ["RLGRAD_DEBUG"] = "1" if debug else "0"
     argv = [a for a in argv if a != "--debug"]
@@ -63,3 +109,32 @@ def main(argv: list[str] | None = None) -> None:
             print("rlgrad: interrupted", file=sys.stderr)
             sys.exit(exit_code(exc))
         fail(describe(exc), code=exit_code(exc))
+
+
+def entry() -> None:
+    """The console script (``rlgrad``, ``python -m rlgrad``): :func:`main`, then a quick exit.
+
+    Once the command has closed its files and its workers, the process skips the interpreter's
+    teardown, which frees every object of torch and the rest one by one (about 0.3 s here: every
+    sweep job and CI smoke run would pay it). Exit handlers still run; a process with threads of
+    its own left (some tracker client) exits the normal way.
+    """
+    try:
+        main()
+        code = 0
+    except SystemExit as exc:
+        if exc.code is None or isinstance(exc.code, int):
+            code = exc.code or 0
+        else:  # a message
+            print(exc.code, file=sys.stderr)
+            code = 1
+    others = [t for t in threading.enumerate() if t is not threading.main_thread() and not t.daemon]
+    if others:
+        sys.exit(code)
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):  # a closed pipe: nothing more can reach it
+            pass
+    atexit._run_exitfuncs()
+    os._exit(code)

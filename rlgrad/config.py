@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
+import re
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -31,13 +32,15 @@ CONFIG_DIR = Path(__file__).resolve().parent / "configs"
 @dataclass
 class EnvConfig:
     id: str = MISSING  # any registered gymnasium id (an env option sets it)
-    name: str = MISSING  # short name used in the run directory
+    name: str | None = None  # short name in the run directory's path; null: from the id (CartPole-v1: cartpole)
     num_envs: int = 16  # parallel copies stepped together (one batched forward per step)
     # auto (recorded as what it picked) | vector (the env's own numpy-vectorized version) | envpool
     # (C++ batched envs, the fast extra) | sync (one process) | async (a process per env)
     vectorization: str = "auto"
     max_episode_steps: int | None = None  # time limit; null keeps the env's registered limit
-    solved: float | None = None  # return that counts as solving it (stop_return=solved)
+    # The return that counts as solving it (stop_return=solved); null: the gymnasium spec's
+    # reward_threshold, or rlgrad's own for ids whose spec has none (SOLVED_RETURNS).
+    solved: float | None = None
     kwargs: dict[str, Any] = field(default_factory=dict)  # passed to gymnasium.make
 
 
@@ -166,8 +169,28 @@ CHOICES = {
     "progress": ("auto", "bar", "log", "none"),
 }
 SUMMARY_METRICS = ("best_eval_return", "final_eval_return", "solved_at_step", "env_steps", "wall_seconds")
+# Solved returns for ids whose gymnasium spec has no reward_threshold.
+SOLVED_RETURNS = {"Pendulum-v1": -200.0}
 # Config groups whose option a plain mapping names through one of its keys (load_config).
 GROUP_KEYS = {"algo": "name", "env": "name", "model": "name", "parallel": "mode"}
+
+
+def env_spec(env_id: str):
+    """The gymnasium spec of a registered id, or a ConfigError suggesting the closest registered names."""
+    import gymnasium as gym
+
+    try:
+        return gym.spec(env_id)
+    except gym.error.Error:
+        close = difflib.get_close_matches(env_id, list(gym.registry), n=3, cutoff=0.5)
+        hint = f"did you mean {', '.join(close)}?" if close else "see gymnasium.pprint_registry() for the ids"
+        raise ConfigError(f"unknown env.id '{env_id}': {hint}") from None
+
+
+def env_slug(env_id: str) -> str:
+    """The short name of an env id: ``CartPole-v1`` -> ``cartpole``, ``rlgrad/Gridworld-v0`` -> ``gridworld``."""
+    base = str(env_id).rsplit("/", 1)[-1]
+    return re.sub(r"-v\d+$", "", base).lower() or "env"
 
 
 def register_schema() -> None:
@@ -178,6 +201,8 @@ def register_schema() -> None:
 
     store = ConfigStore.instance()
     store.store(name="train_schema", node=TrainConfig)
+    if not OmegaConf.has_resolver("rlgrad.env_name"):  # the run directory's name: hydra.run.dir
+        OmegaConf.register_new_resolver("rlgrad.env_name", lambda name, env_id: name or env_slug(env_id))
     for name, schema in ALGO_SCHEMA_NODES.items():
         store.store(group="schema/algo", name=name, node=schema)
 
@@ -266,8 +291,18 @@ def validate(cfg: DictConfig) -> TrainConfig:
     except OmegaConfBaseException as exc:
         raise ConfigError(f"bad config: {_one_line(exc)}") from None
     _apply_da2c_aliases(config)
+    _resolve_env_identity(config.env)
     check_values(config)
     return config
+
+
+def _resolve_env_identity(env: EnvConfig) -> None:
+    """Name and solved return follow the id, so ``env.id=LunarLander-v3`` is LunarLander's run."""
+    spec = env_spec(env.id)
+    if env.name is None:
+        env.name = env_slug(env.id)
+    if env.solved is None:
+        env.solved = spec.reward_threshold if spec.reward_threshold is not None else SOLVED_RETURNS.get(env.id)
 
 
 def _apply_da2c_aliases(config: TrainConfig) -> None:
@@ -289,25 +324,49 @@ def _one_line(exc: OmegaConfBaseException, prefix: str = "") -> str:
     return f"{prefix}{key}: {first}" if key else first
 
 
-def known_keys() -> list[str]:
-    """Every dotted config key of the schemas (any algorithm's), for suggestions."""
-
-    def walk(schema: type, prefix: str) -> list[str]:
-        keys = []
-        for f in dataclasses.fields(schema):
-            nested = f.default_factory if f.default_factory is not dataclasses.MISSING else None
-            if nested is not None and dataclasses.is_dataclass(nested):
-                keys += walk(nested, f"{prefix}{f.name}.")
-            elif f.name != "algo":
-                keys.append(prefix + f.name)
-        return keys
-
-    algo_keys = {k for schema in ALGO_SCHEMAS.values() for k in walk(schema, "algo.")}
-    return walk(TrainConfig, "") + sorted(algo_keys)
+def schema_keys(schema: type, prefix: str = "") -> list[str]:
+    """Every dotted key of a schema dataclass (nested dataclasses walked; ``algo`` left out)."""
+    keys = []
+    for f in dataclasses.fields(schema):
+        nested = f.default_factory if f.default_factory is not dataclasses.MISSING else None
+        if nested is not None and dataclasses.is_dataclass(nested):
+            keys += schema_keys(nested, f"{prefix}{f.name}.")
+        elif f.name != "algo":
+            keys.append(prefix + f.name)
+    return keys
 
 
-def suggest_key(key: str) -> str:
-    close = difflib.get_close_matches(key, known_keys(), n=2, cutoff=0.6)
+GROUPS = ("algo", "env", "model", "parallel", "logger", "experiment", "hparams_search")
+
+
+def suggest_key(key: str, value: str | None = None, overrides: list[str] | tuple = ()) -> str:
+    """What to say about an unknown ``key``: a config group it is close to (``alg=a2c`` ->
+    ``algo=a2c``), the algorithm that has it (``algo.episodes_per_update`` is REINFORCE's), or
+    the closest keys of the config these ``overrides`` compose (never a key it does not have)."""
+    if "." not in key:
+        close_groups = difflib.get_close_matches(key, GROUPS, n=1, cutoff=0.6)
+        if close_groups:
+            return f"did you mean the config group {close_groups[0]}={value if value is not None else '...'}?"
+    try:
+        composed = compose_config(*overrides)
+        algo_name = str(composed.algo.name)
+        keys = schema_keys(TrainConfig) + [f"algo.{k}" for k in composed.algo]
+    except Exception:  # noqa: BLE001 - the other overrides may be broken too: fall back on the schemas
+        algo_name, keys = None, schema_keys(TrainConfig)
+    def owners(name: str) -> list[str]:
+        return [algo for algo, schema in ALGO_SCHEMAS.items() if name in {f.name for f in dataclasses.fields(schema)}]
+
+    if key.startswith("algo.") and algo_name is not None and owners(key[len("algo."):]):
+        found = owners(key[len("algo."):])
+        return f"{key} is a key of {' and '.join(f'algo={o}' for o in found)}, not of algo={algo_name}: add algo={found[0]}"
+    close = difflib.get_close_matches(key, keys, n=2, cutoff=0.75)
+    if not close and key.startswith("algo.") and algo_name is not None:  # a typo of another algorithm's key
+        other = difflib.get_close_matches(key, [f"algo.{f.name}" for schema in set(ALGO_SCHEMAS.values())
+                                                for f in dataclasses.fields(schema)], n=1, cutoff=0.75)
+        if other:
+            found = owners(other[0][len("algo."):])
+            return f"did you mean {other[0]}? it is a key of algo={found[0]}, not of algo={algo_name}"
+    close = close or difflib.get_close_matches(key, keys, n=2, cutoff=0.6)
     return f"did you mean {' or '.join(close)}?" if close else "see README.md for every key"
 
 
@@ -399,8 +458,8 @@ def resolve_stop_return(config: TrainConfig) -> float | None:
     if value == "solved":
         if config.env.solved is None:
             raise ConfigError(
-                f"stop_return=solved but env '{config.env.name}' has no env.solved threshold: "
-                "set env.solved=<return> or give stop_return a number"
+                f"stop_return=solved but env.id={config.env.id} has no known solved return (its gymnasium spec "
+                "has no reward_threshold): set env.solved=<return> or give stop_return a number"
             )
         return float(config.env.solved)
     if isinstance(value, bool):
@@ -413,4 +472,4 @@ def resolve_stop_return(config: TrainConfig) -> float | None:
 
 def to_container(config: TrainConfig) -> dict:
     """Plain dict (str, int, float, list, dict, None): what checkpoints and summaries store."""
-    return OmegaConf.to_container(OmegaConf.structured(config), resolve=True)
+    return dataclasses.asdict(config)

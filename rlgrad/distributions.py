@@ -13,6 +13,7 @@ import math
 import gymnasium as gym
 import torch
 from torch import Tensor, nn
+from torch.nn import functional as F
 
 from rlgrad.errors import ConfigError
 
@@ -69,7 +70,7 @@ class CategoricalHead(nn.Module):
         self.logits = nn.Linear(in_dim, num_actions)
 
     def forward(self, features: Tensor) -> Categorical:
-        return Categorical(self.logits(features))
+        return Categorical(F.linear(features, self.logits.weight, self.logits.bias))
 
 
 class GaussianHead(nn.Module):
@@ -79,7 +80,7 @@ class GaussianHead(nn.Module):
         self.log_std = nn.Parameter(torch.full((action_dim,), float(log_std_init)))
 
     def forward(self, features: Tensor) -> DiagGaussian:
-        return DiagGaussian(self.mean(features), self.log_std)
+        return DiagGaussian(F.linear(features, self.mean.weight, self.mean.bias), self.log_std)
 
 
 def make_action_head(action_space: gym.Space, in_dim: int, log_std_init: float = 0.0) -> nn.Module:

@@ -59,9 +59,12 @@ class RunInterrupted(BaseException):
     A BaseException so that Hydra's launchers do not swallow it and go on with the next job.
     """
 
-    def __init__(self, signum: int):
-        super().__init__(f"interrupted by {signal.Signals(signum).name}")
+    def __init__(self, signum: int, run_dir=None, step: int | None = None):
+        at = f" at step {step:,}" if step is not None else ""
+        super().__init__(f"interrupted by {signal.Signals(signum).name}{at}")
         self.signum = signum
+        self.run_dir = run_dir  # where the checkpoint is: what resume= takes
+        self.step = step
         self.exit_code = SIGNAL_EXIT_CODES.get(signum, EXIT_FAILED)
 
 

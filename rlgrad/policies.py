@@ -18,6 +18,7 @@ import math
 import gymnasium as gym
 import torch
 from torch import Tensor, nn
+from torch.nn import functional as F
 
 from rlgrad.config import ModelConfig
 from rlgrad.distributions import CategoricalHead, check_observation_space, make_action_head
@@ -29,6 +30,18 @@ ACTIVATIONS = {
     "elu": nn.ELU,
     "gelu": nn.GELU,
 }
+
+
+# The activations' functions, for run_mlp.
+FUNCTIONS = {nn.Tanh: torch.tanh, nn.ReLU: torch.relu, nn.LeakyReLU: F.leaky_relu, nn.ELU: F.elu, nn.GELU: F.gelu}
+
+
+def run_mlp(layers: nn.Sequential, x: Tensor) -> Tensor:
+    """``layers(x)`` without nn.Module's per-call machinery (a few µs a layer, paid at every env
+    step of the rollout): the same parameters, the same arithmetic."""
+    for layer in layers:
+        x = F.linear(x, layer.weight, layer.bias) if isinstance(layer, nn.Linear) else FUNCTIONS[type(layer)](x)
+    return x
 
 
 def mlp(in_dim: int, widths: list[int], activation: str) -> nn.Sequential:
@@ -74,25 +87,25 @@ class PolicyNetwork(nn.Module):
 
     def _value(self, obs: Tensor, actor_features: Tensor) -> Tensor:
         if self.critic_trunk is not None:
-            features = self.critic_trunk(obs)
+            features = run_mlp(self.critic_trunk, obs)
         else:
             features = actor_features.detach() if self.detach_critic else actor_features
-        value = self.critic(features).squeeze(-1)
+        value = run_mlp(self.critic, features).squeeze(-1)
         return torch.tanh(value) if self.squash_value else value
 
     def forward(self, obs: Tensor):
         """``(distribution, value)``; value is None for a policy-only network."""
-        features = self.trunk(obs)
-        dist = self.actor(features)
+        features = run_mlp(self.trunk, obs)
+        dist = self.actor.forward(features)
         value = self._value(obs, features) if self.has_critic else None
         return dist, value
 
     def act(self, obs: Tensor, deterministic: bool = False) -> Tensor:
-        dist = self.actor(self.trunk(obs))
+        dist = self.actor.forward(run_mlp(self.trunk, obs))
         return dist.mode() if deterministic else dist.sample()
 
     def predict_values(self, obs: Tensor) -> Tensor:
         if not self.has_critic:
             raise RuntimeError("this policy has no critic (model.critic=false)")
-        return self._value(obs, self.trunk(obs) if self.critic_trunk is None else None)
+        return self._value(obs, run_mlp(self.trunk, obs) if self.critic_trunk is None else None)
 

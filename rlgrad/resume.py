@@ -12,7 +12,9 @@ from pathlib import Path
 from omegaconf import DictConfig, OmegaConf
 
 from rlgrad import checkpoint
-from rlgrad.config import TrainConfig, load_config
+from rlgrad.config import TrainConfig, load_config, to_container
+from rlgrad.rundir import CONFIG as RUN_CONFIG
+from rlgrad.train import resolve_run_config
 from rlgrad.errors import ConfigError
 
 # Keys (or key prefixes ending in ".") that a resumed run may change.
@@ -50,7 +52,10 @@ def prepare_resume(cfg: DictConfig, task_overrides: list[str]) -> tuple[TrainCon
             f"{', '.join(k.rstrip('.') + ('.*' if k.endswith('.') else '') for k in RESUMABLE)}"
         )
     payload = checkpoint.load(run_dir / "checkpoints" / "last.pt")
-    saved = OmegaConf.to_container(OmegaConf.load(run_dir / ".hydra" / "config.yaml"))
+    try:  # both as the run used them: validated, derived values resolved
+        saved = to_container(resolve_run_config(load_config(OmegaConf.load(run_dir / RUN_CONFIG))))
+    except ConfigError as exc:
+        raise ConfigError(f"resume={cfg.resume}: the run's {RUN_CONFIG} is not valid: {exc}") from None
     for section in ("env", "model", "algo"):
         ours, theirs = saved.get(section) or {}, payload["config"].get(section) or {}
         differs = sorted(k for k in ours if k in theirs and ours[k] != theirs[k])

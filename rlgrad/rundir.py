@@ -57,11 +57,28 @@ def failed_summary(cfg_like: dict, error: str) -> dict:
     }
 
 
-def save_config_if_missing(run_dir: Path, config_dict: dict) -> None:
-    """Hydra writes ``.hydra/config.yaml``; a run started from Python without Hydra gets one too."""
-    path = Path(run_dir) / CONFIG
-    if not path.exists():
-        from omegaconf import OmegaConf
+NEVER_STARTED = {".hydra", TRAIN_LOG}  # all a run directory holds before its run starts
 
-        path.parent.mkdir(parents=True, exist_ok=True)
-        OmegaConf.save(OmegaConf.create(config_dict), path)
+
+def remove_if_never_started(run_dir: str | Path) -> bool:
+    """One rule for every run that fails before it starts (a bad config value, an env that cannot
+    be built): it leaves no directory, so nothing in ``outputs/`` looks like a run. A directory
+    holding anything the run wrote (metrics, checkpoints) is kept. Returns whether it was removed."""
+    import shutil
+
+    path = Path(run_dir)
+    if not path.is_dir() or any(entry.name not in NEVER_STARTED for entry in path.iterdir()):
+        return False
+    shutil.rmtree(path, ignore_errors=True)
+    return True
+
+
+def save_config(run_dir: Path, config) -> None:
+    """``.hydra/config.yaml``: the run's validated config with every derived value resolved (the
+    env's name and solved return, the backend ``auto`` picked), over what Hydra wrote as composed."""
+    import dataclasses
+
+    from omegaconf import OmegaConf
+
+    text = OmegaConf.to_yaml(OmegaConf.create(dataclasses.asdict(config)))
+    atomic_write(Path(run_dir) / CONFIG, lambda f: f.write(text.encode()))

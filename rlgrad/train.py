@@ -13,11 +13,19 @@ from pathlib import Path
 from omegaconf import DictConfig
 
 from rlgrad import rundir
-from rlgrad.config import TrainConfig, load_config, to_container
+from rlgrad.config import TrainConfig, load_config
 from rlgrad.envs import resolve_vectorization
+from rlgrad.errors import UserError
 from rlgrad.parallel import torchrun
 from rlgrad.parallel.launch import launch
 from rlgrad.trainer import train_rank
+
+
+def resolve_run_config(config: TrainConfig) -> TrainConfig:
+    """What a run records beyond validation: the env backend ``auto`` stands for (the same config
+    must step the same envs on resume). In place; returns ``config``."""
+    config.env.vectorization = resolve_vectorization(config.env)
+    return config
 
 
 def train(cfg: DictConfig | Mapping | TrainConfig, run_dir: str | Path | None = None,
@@ -28,16 +36,20 @@ def train(cfg: DictConfig | Mapping | TrainConfig, run_dir: str | Path | None = 
     :func:`rlgrad.config.load_config` completes, or a validated ``TrainConfig``. With
     ``resume_payload`` (a checkpoint of this run) the run continues where it stopped.
     """
-    config = cfg if isinstance(cfg, TrainConfig) else load_config(cfg)
-    # The backend auto stands for is recorded: the same config must step the same envs on resume.
-    config.env.vectorization = resolve_vectorization(config.env)
+    config = resolve_run_config(cfg if isinstance(cfg, TrainConfig) else load_config(cfg))
     if run_dir is None:
         from hydra.core.hydra_config import HydraConfig
 
         run_dir = HydraConfig.get().runtime.output_dir
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
-    rundir.save_config_if_missing(run_dir, to_container(config))
-    if config.parallel.mode == "none" and not torchrun.under_torchrun():
-        return train_rank(config, run_dir, resume_payload=resume_payload)
-    return launch(config, run_dir, resume_payload)
+    if resume_payload is None:  # the run's config as it runs (derived values resolved); a resumed run keeps its own
+        rundir.save_config(run_dir, config)
+    try:
+        if config.parallel.mode == "none" and not torchrun.under_torchrun():
+            return train_rank(config, run_dir, resume_payload=resume_payload)
+        return launch(config, run_dir, resume_payload)
+    except UserError:
+        if resume_payload is None:  # a resumed run's directory is the run itself
+            rundir.remove_if_never_started(run_dir)
+        raise

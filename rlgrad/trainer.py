@@ -103,6 +103,7 @@ class Trainer:
         """``on_summary(summary)`` is called once rank 0 has written ``summary.json`` (a parallel
         run's launcher learns the outcome that way, whether the run ended well or not)."""
         self.config = config
+        self.config_dict = to_container(config)  # what every checkpoint stores
         self.run_dir = Path(run_dir)
         self.learner = learner
         self.world = world or LocalWorld()
@@ -131,7 +132,7 @@ class Trainer:
             **self.learner.state_dict(),
             "counters": asdict(self.counters) | {"wall_seconds": self.wall_seconds()},
             "pending": self.pending.to_dict(),
-            "config": to_container(self.config),
+            "config": self.config_dict,
             "sinks": self.sinks.state() if self.sinks is not None else {},
         }
         if policy is not None and policy is not self.learner.policy:
@@ -205,7 +206,7 @@ class Trainer:
                     self.evaluator.close()
             summary = self.finish(status, error, save=status != "failed")
         if status == "interrupted":
-            raise RunInterrupted(signals.received or signal.SIGINT)
+            raise RunInterrupted(signals.received or signal.SIGINT, self.run_dir, self.counters.env_steps)
         if failure is not None:
             raise failure
         return summary

@@ -13,7 +13,7 @@ BAD_TRAIN_ARGS = [
     (["algo=ppo"], "unknown algo 'ppo': choose one of a2c"),
     (["env=mars"], "unknown env 'mars': choose one of acrobot"),
     (["model=transformer"], "unknown model 'transformer': choose one of actor_critic"),
-    (["algo.lrr=0.1"], "unknown config key 'algo.lrr': did you mean algo.lr"),
+    (["algo.lrr=0.1"], "unknown config key 'algo.lrr': did you mean algo.lr?"),
     (["+algo.lrr=0.1"], "unknown config key 'algo.lrr': did you mean 'algo.lr'"),
     (["total_step=10"], "unknown config key 'total_step': did you mean total_steps"),
     (["algo.lr=fast"], "wrong type for algo.lr"),
@@ -34,7 +34,14 @@ BAD_TRAIN_ARGS = [
     (["env.id=FrozenLake-v1", "env.vectorization=sync"], "unsupported observation space Discrete(16)"),
     (["env.id=Pendulum-v1", "env.vectorization=vector"], "no numpy-vectorized implementation"),
     (["stop_return=high"], "stop_return='high' is invalid: give a number, 'solved' or null"),
-    (["env.solved=null", "stop_return=solved"], "has no env.solved threshold"),
+    (["env.id=CliffWalking-v1", "stop_return=solved"], "env.id=CliffWalking-v1 has no known solved return"),
+    (["experiment=smok"], "unknown experiment 'smok': choose one of"),
+    (["hparams_search=a2c"], "unknown hparams_search 'a2c': choose one of a2c_cartpole"),
+    (["parallel=mpi"], "unknown parallel 'mpi': choose one of async, none, sync"),
+    (["logger=[csv,mlflw]"], "unknown logger 'mlflw': choose one of"),
+    (["env=MountainCar-v0"], "it is a gymnasium id, use env.id=MountainCar-v0"),
+    (["alg=a2c"], "did you mean the config group algo=a2c?"),
+    (["algo.episodes_per_update=4"], "algo.episodes_per_update is a key of algo=reinforce, not of algo=a2c"),
     (["algo=reinforce", "model=actor_critic"], "algo=reinforce trains a policy-only network: use model=mlp"),
     (["algo=a2c", "model=mlp"], "algo=a2c needs a critic: use model=actor_critic"),
     (["resume=/definitely/not/here"], "resume=/definitely/not/here: no such directory"),
@@ -53,19 +60,16 @@ def run_main(args: list[str], capsys) -> tuple[int, str]:
 @pytest.mark.parametrize("args, expected", BAD_TRAIN_ARGS, ids=[" ".join(a) for a, _ in BAD_TRAIN_ARGS])
 def test_bad_train_input(args, expected, tmp_path, capsys):
     run_dir = tmp_path / "run"
-    code, err = run_main(["train", *args, "experiment=smoke", f"hydra.run.dir={run_dir}"], capsys)
+    smoke = [] if any(a.startswith("experiment=") for a in args) else ["experiment=smoke"]
+    code, err = run_main(["train", *args, *smoke, f"hydra.run.dir={run_dir}"], capsys)
     assert code == 2, err
     lines = err.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("rlgrad: error: "), err
     assert "Traceback" not in err
     if expected is not None:
         assert expected in lines[0], lines[0]
-    # Nothing that `rlgrad report` could take for a real run: no directory, or one marked failed.
-    if (run_dir / "summary.json").exists():
-        summary = json.loads((run_dir / "summary.json").read_text())
-        assert summary["status"] == "failed" and summary["error"] in lines[0]
-    else:
-        assert not (run_dir / "metrics.csv").exists()
+    # One rule for every run that never started: it leaves no directory `rlgrad report` could count.
+    assert not run_dir.exists(), sorted(p.name for p in run_dir.iterdir())
 
 
 def test_resume_of_a_directory_that_is_not_a_run(tmp_path, capsys):

@@ -106,11 +106,15 @@ def test_signal_saves_and_resume_continues_exactly(tmp_path, signum, code):
     stopped_at = summary["env_steps"]
     payload = checkpoint.load(run_dir / "checkpoints" / "last.pt")
     assert payload["counters"]["env_steps"] == stopped_at
+    # Where the run is, and the exact command that continues it.
+    assert f"at step {stopped_at:,}; checkpoint and summary saved in {run_dir}" in err
+    assert f"continue with: rlgrad train resume={run_dir}" in err
 
     # Finish the run 2,000 steps later, and compare with the same run never interrupted.
     target = stopped_at + 2000
     result = run_cli("train", f"resume={run_dir}", f"total_steps={target}")
     assert result.returncode == 0, result.stderr
+    assert f"resuming {run_dir} from step {stopped_at:,}" in result.stdout
     reference = tmp_path / "reference"
     train(compose_config(*LONG_RUN, "progress=none", f"total_steps={target}"), reference)
     assert learning_rows(run_dir / "metrics.csv") == learning_rows(reference / "metrics.csv")

@@ -10,13 +10,14 @@ from __future__ import annotations
 import contextlib
 import os
 import re
+import shlex
 import sys
 from pathlib import Path
 
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig
 
 from rlgrad import rundir
-from rlgrad.config import CONFIG_DIR, suggest_key, validate
+from rlgrad.config import CONFIG_DIR, env_spec, group_options, suggest_key, validate
 from rlgrad.errors import (
     ConfigError,
     RunDirError,
@@ -53,12 +54,17 @@ def train_command(args: list[str], debug: bool) -> None:
     try:
         entry()
     except RunInterrupted as exc:
-        print(f"rlgrad: {exc}; checkpoint and summary saved", file=sys.stderr)
+        if exc.run_dir is None:
+            print(f"rlgrad: {exc}; checkpoint and summary saved", file=sys.stderr)
+        else:
+            where = shown_path(Path(exc.run_dir))
+            print(f"rlgrad: {exc}; checkpoint and summary saved in {where}\n"
+                  f"rlgrad: continue with: rlgrad train resume={shlex.quote(str(where))}", file=sys.stderr)
         sys.exit(exc.exit_code)
     except (HydraException, OmegaConfBaseException) as exc:
         if debug:
             raise
-        fail(_hydra_message(exc))
+        fail(_hydra_message(exc, args))
     except (UserError, TrainingFailed) as exc:  # the first failed job of a sweep, raised after the sweep
         if debug:
             raise
@@ -75,17 +81,29 @@ def train_command(args: list[str], debug: bool) -> None:
             os.environ["HYDRA_FULL_ERROR"] = previous
 
 
-def _hydra_message(exc: BaseException) -> str:
+def _hydra_message(exc: BaseException, args: list[str] = ()) -> str:
     """One line for Hydra's and OmegaConf's composition errors."""
     from hydra.errors import MissingConfigException, OverrideParseException
 
-    if isinstance(exc, MissingConfigException) and exc.options:
-        missing = exc.missing_cfg_file or ""
-        group, _, choice = missing.rpartition("/")
-        return f"unknown {group or 'config'} '{choice}': choose one of {', '.join(sorted(exc.options))}"
+    missing = getattr(exc, "missing_cfg_file", None) or ""
+    group, _, choice = missing.rpartition("/")
+    # Hydra lists the options of a single choice, not of a list (logger=[csv,...]): the files do.
+    options = (getattr(exc, "options", None) or (group_options(group) if group else None)) if missing else None
+    if isinstance(exc, MissingConfigException) and options:
+        message = f"unknown {group or 'config'} '{choice}': choose one of {', '.join(sorted(options))}"
+        if group == "env":
+            with contextlib.suppress(ConfigError):
+                env_spec(choice)  # a gymnasium id given as the group's option
+                message = f"unknown env '{choice}': it is a gymnasium id, use env.id={choice} (env options: " \
+                          f"{', '.join(sorted(options))})"
+        return message
     unknown = re.match(r"Could not override '([^']+)'", str(exc))
     if unknown:
-        return f"unknown config key '{unknown.group(1)}': {suggest_key(unknown.group(1))}"
+        key = unknown.group(1)
+        value = next((a.split("=", 1)[1] for a in args if a.lstrip("+~").split("=", 1)[0] == key and "=" in a), None)
+        others = [a for a in args if "=" in a and not a.startswith(("-", "hydra.", "hydra/"))
+                  and a.lstrip("+~").split("=", 1)[0] != key]
+        return f"unknown config key '{key}': {suggest_key(key, value, others)}"
     cause = exc.__cause__
     if str(exc).startswith("Error merging override") and getattr(cause, "full_key", None):
         first = str(cause).strip().splitlines()[0]
@@ -162,11 +180,12 @@ def _run_job(cfg: DictConfig):
         from rlgrad.resume import prepare_resume
 
         config, payload, run_dir = prepare_resume(cfg, list(hydra_cfg.overrides.task))
+        print(f"resuming {shown_path(run_dir)} from step {payload['counters']['env_steps']:,}", flush=True)
     else:
         try:
             config = validate(cfg)
-        except ConfigError as exc:
-            rundir.write_summary(run_dir, rundir.failed_summary(OmegaConf.to_container(cfg, resolve=False), str(exc)))
+        except ConfigError:
+            rundir.remove_if_never_started(run_dir)  # a run that never started leaves no directory
             raise
     summary = train(config, run_dir, resume_payload=payload)
     print_outcome(summary, run_dir)
@@ -178,10 +197,16 @@ def _run_job(cfg: DictConfig):
     return float(value) if value is not None else float("nan")
 
 
+def shown_path(path: Path) -> Path:
+    """A path as a user should see it: relative to the working directory when inside it."""
+    with contextlib.suppress(ValueError, OSError):
+        return Path(path).resolve().relative_to(Path.cwd().resolve())
+    return Path(path)
+
+
 def print_outcome(summary: dict, run_dir: Path) -> None:
     ret, std = summary["final_eval_return"], summary["final_eval_std"]
-    with contextlib.suppress(ValueError):  # shown relative to the working directory when inside it
-        run_dir = run_dir.resolve().relative_to(Path.cwd().resolve())
+    run_dir = shown_path(run_dir)
     outcome = f"{summary['status']}"
     if summary["solved_at_step"] is not None:
         outcome += f" at step {summary['solved_at_step']:,} ({summary['solved_at_seconds']:.1f} s)"

@@ -9,12 +9,12 @@ defaults:
   - algo: a2c           # an algorithm may change the model, env.num_envs and parallel defaults
   - logger: [csv, tensorboard]
   - _self_
-  - optional experiment: null
-  - optional hparams_search: null
+  - experiment: null    # not optional: an unknown experiment=... is an error, never ignored
+  - hparams_search: null
 
 hydra:
   run:
-    dir: outputs/${algo.name}-${env.name}/${now:%Y-%m-%d_%H-%M-%S-%f}
+    dir: outputs/${algo.name}-${rlgrad.env_name:${env.name},${env.id}}/${now:%Y-%m-%d_%H-%M-%S-%f}
   sweep:
     dir: outputs/multirun/${now:%Y-%m-%d_%H-%M-%S-%f}
     subdir: ${hydra.job.num}

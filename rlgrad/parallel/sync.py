@@ -63,7 +63,8 @@ def launch(config: TrainConfig, run_dir: Path, resume_payload: dict | None = Non
     first = group.reports.get(0)
     if all(group.reports.get(r) is not None and group.reports[r].kind == "done" for r in range(workers)):
         return first.result  # even if a signal came as they finished
-    raise RunInterrupted(group.interrupted_by())
+    summary = first.result if first is not None and isinstance(first.result, dict) else {}
+    raise RunInterrupted(group.interrupted_by(), run_dir, summary.get("env_steps"))
 
 
 def _record_failure(group: WorkerGroup, config: TrainConfig, run_dir: Path, error: str) -> None:

@@ -1,3 +1,1 @@
-name: acrobot
 id: Acrobot-v1
-solved: -100

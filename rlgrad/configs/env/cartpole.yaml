@@ -1,3 +1,1 @@
-name: cartpole
 id: CartPole-v1
-solved: 475

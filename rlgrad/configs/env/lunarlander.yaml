@@ -1,3 +1,1 @@
-name: lunarlander
 id: LunarLander-v3
-solved: 200

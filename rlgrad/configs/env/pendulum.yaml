@@ -1,3 +1,1 @@
-name: pendulum
 id: Pendulum-v1
-solved: -200

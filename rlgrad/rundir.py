@@ -13,6 +13,7 @@ from rlgrad.atomic import atomic_write
 
 CONFIG = Path(".hydra") / "config.yaml"
 OVERRIDES = Path(".hydra") / "overrides.yaml"
+HYDRA_CONFIG = Path(".hydra") / "hydra.yaml"
 METRICS = "metrics.csv"
 EVAL = "eval.csv"
 EPISODES = "episodes.csv"
@@ -22,6 +23,9 @@ LAST = "last.pt"
 BEST = "best.pt"
 SUMMARY = "summary.json"
 TRAIN_LOG = "train.log"
+# A sweep job of trial_seeds=N: its .hydra/ is Hydra's, its runs are the seed_<s>/ directories in it.
+TRIAL = "trial.json"
+TRIAL_RUN_PREFIX = "seed_"
 
 FINISHED = ("completed", "solved")
 

@@ -112,8 +112,11 @@ def test_torchscript_export_matches_the_checkpoint(run_dir, tmp_path, capsys):
     action, probs = loaded(obs)
     want_action, want_probs = _reference(run_dir, obs)
     assert action.dtype == torch.int64 and np.array_equal(action.numpy(), want_action)
-    np.testing.assert_allclose(probs.detach().numpy(), want_probs, atol=1e-6)
+    assert action.grad_fn is None and probs.grad_fn is None  # an inference module: no autograd graph
+    np.testing.assert_allclose(probs.numpy(), want_probs, atol=1e-6)
     assert loaded(obs[:1])[1].shape == (1, 2)  # any batch size
+    one_action, one_probs = loaded(obs[0])  # and one observation, unbatched
+    assert one_action.item() == want_action[0] and one_probs.shape == (2,)
 
 
 def test_onnx_export_matches_the_checkpoint(run_dir, tmp_path):
@@ -143,7 +146,10 @@ def test_continuous_policy_exports_its_clipped_mean(tmp_path):
         dist, _ = trained.policy(obs)
     space = trained.action_space
     np.testing.assert_allclose(action.numpy(), np.clip(dist.mean.numpy(), space.low, space.high), atol=1e-6)
-    assert action.shape == (50, 1)
+    assert action.shape == (50, 1) and action.grad_fn is None
+    (single,) = torch.jit.load(str(path))(obs[0])  # one unbatched observation
+    assert single.shape == (1,) and single.grad_fn is None
+    torch.testing.assert_close(single, action[0])
 
 
 def test_export_refuses_an_unknown_format(run_dir):

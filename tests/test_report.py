@@ -12,20 +12,30 @@ import pytest
 import yaml
 
 from conftest import read_csv, run_cli
-from rlgrad.errors import UserError
 from rlgrad.commands.report import (
     Run,
     bootstrap_band,
     bootstrap_ci,
+    bootstrap_difference_ci,
+    bootstrap_probability_ci,
     build_report,
     common_grid,
+    compare,
+    display_rows,
+    find_run_dirs,
     group_stats,
     interpolate_curve,
     iqm,
+    match_names,
     mean_std,
     name_groups,
+    probability_of_improvement,
     report_command,
+    rolling_mean,
+    training_curve,
 )
+from rlgrad.errors import UserError
+from rlgrad.rundir import EPISODES
 
 SWEEP = ("experiment=smoke", "algo=a2c,nstep", "seed=0,1", "progress=none")
 
@@ -90,11 +100,15 @@ def test_report_table_matches_the_run_files(reported):
             assert float(row[f"{column}_std"]) == pytest.approx(statistics.stdev(values))
             assert float(row[f"{column}_iqm"]) == pytest.approx(statistics.mean(values))  # 2 seeds: nothing trimmed
         assert float(row["sps_mean"]) == pytest.approx(statistics.mean(s["sps"] for s in summaries))
-        assert int(row["solved"]) == sum(s["solved_at_step"] is not None for s in summaries)
+        # Smoke runs have no stop_return: they could not be solved, so there is no count.
+        assert all(s["stop_return"] is None for s in summaries)
+        assert (row["solved"], row["stop_return_runs"], row["env"]) == ("", "0", "CartPole-v1")
     stdout = (reported / "stdout.txt").read_text()
     markdown = (reported / "report.md").read_text()
     for text in (stdout, markdown):
         assert "algo=a2c" in text and "algo=nstep" in text and "final IQM" in text
+        assert "0/2" not in text
+    assert "CartPole-v1: 4 runs in 2 groups" in stdout and "## CartPole-v1" in markdown
     a2c = read_summaries(reported)["a2c"]
     assert f"{statistics.mean(s['final_eval_return'] for s in a2c):.1f} ± " in stdout
     assert "![learning curves](learning_curves.png)" in markdown
@@ -235,3 +249,289 @@ def test_groups_are_named_by_the_overrides_that_differ():
     # Same overrides, different configs (a config file changed between runs): the config tells them apart.
     assert name_groups([[_run([], lr=0.001)], [_run([], lr=0.002)]]) == ["algo.lr=0.001", "algo.lr=0.002"]
     assert name_groups([a2c]) == ["experiment=smoke algo=a2c"]
+
+
+def test_single_group_without_overrides_is_named_by_its_algorithm():
+    assert name_groups([[_run([])]]) == ["algo=a2c"]
+    # The env is the section: never part of a name.
+    assert name_groups([[_run(["env=cartpole", "env.id=CartPole-v1", "algo=a2c"])]]) == ["algo=a2c"]
+
+
+def test_group_names_leave_out_keys_a_group_does_not_have():
+    # One group chose experiment=smoke, the other no experiment at all (Hydra's choice: null).
+    smoke = _run(["experiment=smoke", "algo=a2c"])
+    smoke.choices = {"algo": "a2c", "experiment": "smoke"}
+    plain = _run(["algo=a2c", "total_steps=1000"])
+    plain.choices = {"algo": "a2c", "experiment": None}
+    plain.config = {**plain.config, "total_steps": 1000}
+    smoke.config = {**smoke.config, "total_steps": 1500}
+    assert name_groups([[smoke], [plain]]) == ["experiment=smoke total_steps=1500", "total_steps=1000"]
+
+
+# ---- comparisons with a baseline: the statistics -----------------------------------------------
+def _brute_force_probability(x, y) -> float:
+    return sum(1.0 if a > b else 0.5 if a == b else 0.0 for a in x for b in y) / (len(x) * len(y))
+
+
+def test_probability_of_improvement_is_the_normalized_mann_whitney_u():
+    assert probability_of_improvement([1, 2, 3], [0, 0, 0]) == 1.0
+    assert probability_of_improvement([0, 0, 0], [1, 2, 3]) == 0.0
+    assert probability_of_improvement([4, 5, 6], [4, 5, 6]) == 0.5  # identical samples
+    # By hand, with ties: x=[1, 2, 2], y=[2, 3]: 1v2 0, 1v3 0, 2v2 1/2, 2v3 0, 2v2 1/2, 2v3 0 -> 1/6.
+    assert probability_of_improvement([1, 2, 2], [2, 3]) == pytest.approx(1 / 6)
+    assert probability_of_improvement([1, None, 2], [1, 3]) == 0.375  # None: a run without a final eval
+    assert math.isnan(probability_of_improvement([], [1.0]))
+    rng = np.random.default_rng(3)
+    x, y = rng.integers(0, 5, size=7).tolist(), rng.integers(0, 5, size=9).tolist()  # many ties
+    assert probability_of_improvement(x, y) == pytest.approx(_brute_force_probability(x, y))
+    stats = pytest.importorskip("scipy.stats")
+    u = stats.mannwhitneyu(x, y, alternative="two-sided").statistic
+    assert probability_of_improvement(x, y) == pytest.approx(u / (len(x) * len(y)))
+
+
+def test_bootstrap_cis_of_the_comparison_are_deterministic_and_cover_the_estimate():
+    assert bootstrap_probability_ci([1, 2, 3], [0, 0, 0]) == (1.0, 1.0)  # every resample: 1.0
+    assert bootstrap_difference_ci([5.0, 5.0, 5.0], [2.0, 2.0, 2.0, 2.0]) == (3.0, 3.0)
+    x, y = [480.0, 500.0, 350.0, 500.0, 420.0], [200.0, 150.0, 380.0, 90.0, 260.0]
+    low, high = bootstrap_probability_ci(x, y)
+    assert low <= probability_of_improvement(x, y) <= high <= 1.0 and low > 0.5
+    assert bootstrap_probability_ci(x, y) == (low, high)
+    low, high = bootstrap_difference_ci(x, y)
+    assert low < iqm(x) - iqm(y) < high
+    assert bootstrap_difference_ci(x, y) == (low, high)
+    # The difference of means with statistic=: resampling within each group, so the CI of
+    # a group against itself shifted by 10 is exactly 10.
+    shifted = bootstrap_difference_ci([v + 10 for v in y], y, statistic=lambda a: a.mean(axis=1))
+    assert shifted[0] <= 10.0 + 1e-9 and shifted[1] >= 10.0 - 1e-9
+
+
+def test_compare_needs_three_seeds_on_each_side():
+    few = compare([1.0, 2.0], [0.0, 0.0, 0.0])
+    assert not few["meaningful"] and (few["runs"], few["baseline_runs"]) == (2, 3)
+    assert math.isnan(few["prob_improvement"]) and math.isnan(few["iqm_difference_low"])
+    enough = compare([1.0, 2.0, 3.0], [0.0, 0.0, 0.0])
+    assert enough["meaningful"] and enough["prob_improvement"] == 1.0
+    assert enough["iqm_difference"] == pytest.approx(2.0)
+
+
+def test_match_names_exact_first_then_substrings():
+    names = ["algo=a2c", "algo=a2c algo.lr=0.001", "algo=reinforce"]
+    assert match_names("algo=a2c", names) == ["algo=a2c"]
+    assert match_names("reinforce", names) == ["algo=reinforce"]
+    assert match_names("a2c", names) == ["algo=a2c", "algo=a2c algo.lr=0.001"]
+    assert match_names("ppo", names) == []
+
+
+def test_solved_counts_only_runs_that_had_a_stop_return():
+    base = {"final_eval_return": 1.0, "best_eval_return": 1.0, "sps": 1}
+    no_target = group_stats([{**base, "stop_return": None, "solved_at_step": None}] * 2)
+    assert (no_target["solved"], no_target["stop_return_runs"]) == (None, 0)
+    mixed = group_stats([{**base, "stop_return": 475.0, "solved_at_step": 900},
+                         {**base, "stop_return": 475.0, "solved_at_step": None},
+                         {**base, "stop_return": None, "solved_at_step": None}])
+    assert (mixed["solved"], mixed["stop_return_runs"]) == (1, 2)
+    rows = [{"group": g, "runs": 2, "finished": 2, "failed": 0, "interrupted": 0, "unfinished": 0, **stats}
+            for g, stats in (("a", no_target), ("b", mixed))]
+    _, cells = display_rows(rows)
+    assert [row[6] for row in cells] == ["-", "1/2"]
+
+
+# ---- synthesized run directories (no training) -------------------------------------------------
+def make_run(directory: Path, algo: str, seed: int, final: float, env: str = "CartPole-v1",
+             status: str = "completed", stop_return=None, episodes: bool = True, lr: float | None = None) -> Path:
+    """A run directory with the files the report reads, written by hand (``lr``: an override)."""
+    (directory / ".hydra").mkdir(parents=True)
+    config = {"algo": {"name": algo, "lr": lr or 0.001}, "env": {"id": env, "name": env.split("-")[0].lower()},
+              "seed": seed, "total_steps": 3000, "stop_return": stop_return}
+    (directory / ".hydra" / "config.yaml").write_text(yaml.safe_dump(config))
+    overrides = [f"algo={algo}", *([f"algo.lr={lr}"] if lr else []), f"seed={seed}"]
+    (directory / ".hydra" / "overrides.yaml").write_text(yaml.safe_dump(overrides))
+    choices = {"algo": algo, "env": config["env"]["name"], "experiment": None}
+    (directory / ".hydra" / "hydra.yaml").write_text(yaml.safe_dump({"hydra": {"runtime": {"choices": choices}}}))
+    summary = {"status": status, "algo": algo, "env": env, "seed": seed, "env_steps": 3000,
+               "final_eval_return": final, "best_eval_return": final, "stop_return": stop_return,
+               "solved_at_step": None, "solved_at_seconds": None, "sps": 1000.0}
+    (directory / "summary.json").write_text(json.dumps(summary))
+    (directory / "eval.csv").write_text("step,return_mean,return_std,episodes\n"
+                                        f"1000,{final / 3},0,3\n2000,{final / 2},0,3\n3000,{final},0,3\n")
+    if episodes:
+        rows = [f"{100 * (i + 1)},{i + 1},{final * i / 30},10,0" for i in range(30)]
+        (directory / EPISODES).write_text("step,episode,return,length,worker\n" + "\n".join(rows) + "\n")
+    return directory
+
+
+FINALS = {"a2c": [480.0, 500.0, 350.0, 500.0, 420.0], "reinforce": [200.0, 150.0, 380.0, 90.0], "nstep": [300.0, 310.0]}
+
+
+@pytest.fixture
+def three_algos(tmp_path) -> Path:
+    """a2c (5 seeds) and reinforce (4 seeds) on CartPole, nstep with only 2 seeds."""
+    root = tmp_path / "sweep"
+    job = 0
+    for algo, finals in FINALS.items():
+        for seed, final in enumerate(finals):
+            make_run(root / str(job), algo, seed, final)
+            job += 1
+    return root
+
+
+def test_baseline_comparison_in_words_and_in_report_csv(three_algos, tmp_path, capsys):
+    out = tmp_path / "out"
+    result = report_command([str(three_algos), "baseline=algo=reinforce", f"out={out}", "plot=false"], debug=False)
+    stdout = capsys.readouterr().out
+    rows = {row["group"]: row for row in read_csv(out / "report.csv")}
+    assert list(rows) == ["algo=a2c", "algo=reinforce", "algo=nstep"]
+    a2c, reinforce = FINALS["a2c"], FINALS["reinforce"]
+    p = _brute_force_probability(a2c, reinforce)
+    # IQM by hand: 5 a2c seeds, one cut from each end: mean of 420, 480, 500; reinforce's 4 seeds: of 150, 200.
+    difference = statistics.mean([420.0, 480.0, 500.0]) - statistics.mean([150.0, 200.0])
+    row = rows["algo=a2c"]
+    assert row["baseline"] == "algo=reinforce"
+    assert float(row["prob_improvement"]) == pytest.approx(p)
+    assert float(row["iqm_difference"]) == pytest.approx(difference)
+    assert float(row["prob_improvement_low"]) <= p <= float(row["prob_improvement_high"])
+    assert float(row["iqm_difference_low"]) <= difference <= float(row["iqm_difference_high"])
+    assert rows["algo=reinforce"]["prob_improvement"] == "" and rows["algo=nstep"]["prob_improvement"] == ""
+    sentence = f"algo=a2c beats algo=reinforce on final return with probability {p:.2f} (95% CI "
+    assert sentence in stdout and f"IQM difference {difference:+.1f} (95% CI " in stdout
+    assert "algo=nstep vs algo=reinforce: not meaningful with 2 and 4 finished runs (needs at least 3 in each)" in stdout
+    markdown = (out / "report.md").read_text()
+    assert sentence in markdown and "not meaningful" in markdown and "P(X > Y)" in markdown
+    # Deterministic: the same numbers on a second report; a unique part of a name picks it too.
+    report_command([str(three_algos), "baseline=reinforce", f"out={tmp_path / 'again'}", "plot=false"], debug=False)
+    assert read_csv(tmp_path / "again" / "report.csv") == read_csv(out / "report.csv")
+    assert result["rows"][0]["comparison"]["meaningful"]
+
+
+def test_a_baseline_that_names_no_group_or_several_is_a_one_line_error(three_algos, tmp_path):
+    out = f"out={tmp_path / 'out'}"
+    with pytest.raises(UserError) as none:
+        report_command([str(three_algos), "baseline=algo=ppo", out, "plot=false"], debug=False)
+    assert str(none.value) == "baseline=algo=ppo matches no group: give one of algo=a2c, algo=reinforce, algo=nstep"
+    with pytest.raises(UserError, match="matches 3 groups on CartPole-v1: algo=a2c, algo=reinforce, algo=nstep") as several:
+        report_command([str(three_algos), "baseline=algo", out, "plot=false"], debug=False)
+    assert "\n" not in str(several.value)
+    with pytest.raises(UserError, match="curve=returns is not a curve: choose eval or train"):
+        report_command([str(three_algos), "curve=returns", out], debug=False)
+
+
+def test_a_baseline_that_names_several_groups_of_one_env_compares_only_elsewhere(three_algos, tmp_path, capsys):
+    for job, (algo, lr) in enumerate((("a2c", 0.001), ("a2c", 0.0003), ("nstep", 0.001))):
+        make_run(three_algos / f"acrobot{job}", algo, 0, -100.0, env="Acrobot-v1", lr=lr)
+    groups, rows = build_report([three_algos], baseline="a2c")
+    assert [r["baseline"] for r in rows] == ["algo=a2c"] * 3 + [""] * 3
+    report_command([str(three_algos), "baseline=a2c", f"out={tmp_path / 'out'}", "plot=false"], debug=False)
+    assert ("baseline=a2c matches 2 groups on Acrobot-v1 (algo=a2c algo.lr=0.001, algo=a2c algo.lr=0.0003): "
+            "nothing compared") in capsys.readouterr().out
+    with pytest.raises(UserError, match="baseline=algo= matches 3 groups on CartPole-v1"):
+        build_report([three_algos], baseline="algo=")  # several everywhere
+
+
+def test_training_return_curves_leave_out_runs_without_episodes_csv(three_algos, tmp_path, capsys):
+    (three_algos / "0" / EPISODES).unlink()  # a run from before episodes.csv existed
+    out = tmp_path / "out"
+    result = report_command([str(three_algos), "curve=train", f"out={out}"], debug=False)
+    stdout = capsys.readouterr().out
+    assert "left out of the training-return plot (no episodes.csv):" in stdout
+    assert "  0 [algo=a2c, seed 0]: no episodes.csv" in stdout
+    a2c = result["groups"][0]
+    assert a2c.runs[0].train is None and a2c.runs[1].train is not None
+    steps, returns = a2c.runs[1].train
+    episode_returns = [500.0 * i / 30 for i in range(30)]
+    assert steps.tolist() == [100.0 * (i + 1) for i in range(30)]
+    assert returns[-1] == pytest.approx(statistics.mean(episode_returns[-10:]))  # rolling mean of 10 episodes
+    markdown = (out / "report.md").read_text()
+    assert "training return, rolling mean over 10 episodes" in markdown and "- `0 [algo=a2c, seed 0]: no episodes.csv`" in markdown
+    assert (out / "learning_curves.png").is_file()
+
+
+def test_rolling_mean_and_training_curve():
+    assert rolling_mean([1.0, 2.0, 3.0, 4.0, 5.0], 3).tolist() == pytest.approx([1.0, 1.5, 2.0, 3.0, 4.0])
+    assert rolling_mean([], 3).size == 0
+    # Three episodes end in the update at step 20 (unsorted rows: two workers): one point there.
+    steps, values = training_curve([10, 20, 20, 20, 5], [1.0, 2.0, 3.0, 4.0, 0.0], window=2)
+    assert steps.tolist() == [5.0, 10.0, 20.0] and values.tolist() == [0.0, 0.5, 3.5]
+
+
+# ---- layouts built from the sweep's runs -------------------------------------------------------
+def _edit_yaml(path: Path, change) -> None:
+    path.write_text(yaml.safe_dump(change(yaml.safe_load(path.read_text()))))
+
+
+def _as_env(run: Path, env_id: str, name: str) -> None:
+    """Make a copied CartPole run look like a run on another env."""
+    def config(cfg):
+        cfg["env"].update(id=env_id, name=name)
+        return cfg
+
+    def choices(cfg):
+        cfg["hydra"]["runtime"]["choices"]["env"] = name
+        return cfg
+
+    _edit_yaml(run / ".hydra" / "config.yaml", config)
+    _edit_yaml(run / ".hydra" / "overrides.yaml", lambda overrides: [*overrides, f"env={name}"])
+    _edit_yaml(run / ".hydra" / "hydra.yaml", choices)
+    summary = json.loads((run / "summary.json").read_text())
+    (run / "summary.json").write_text(json.dumps({**summary, "env": env_id}))
+
+
+def test_runs_of_several_envs_get_a_section_and_a_panel_each(sweep, tmp_path):
+    mixed = tmp_path / "outputs"
+    for name in ("0", "1", "2", "3"):
+        shutil.copytree(sweep / name, mixed / "cartpole" / name)
+        shutil.copytree(sweep / name, mixed / "acrobot" / name)
+        _as_env(mixed / "acrobot" / name, "Acrobot-v1", "acrobot")
+    # Another command on CartPole: no experiment, a different budget.
+    other = mixed / "a2c-cartpole" / "run"
+    shutil.copytree(sweep / "0", other)
+    _edit_yaml(other / ".hydra" / "config.yaml", lambda cfg: {**cfg, "total_steps": 1000})
+    _edit_yaml(other / ".hydra" / "overrides.yaml", lambda _: ["algo=a2c", "total_steps=1000"])
+    _edit_yaml(other / ".hydra" / "hydra.yaml",
+               lambda cfg: {**cfg, "hydra": {**cfg["hydra"], "runtime": {**cfg["hydra"]["runtime"],
+                            "choices": {**cfg["hydra"]["runtime"]["choices"], "experiment": None}}}})
+
+    result = run_cli("report", str(mixed), f"out={tmp_path / 'out'}", timeout=120)
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert result.stderr == ""  # no matplotlib warnings, nothing else
+    rows = read_csv(tmp_path / "out" / "report.csv")
+    assert [(r["env"], r["group"]) for r in rows] == [
+        ("CartPole-v1", "algo=a2c total_steps=1000"),
+        ("CartPole-v1", "algo=a2c total_steps=1500 experiment=smoke"),
+        ("CartPole-v1", "algo=nstep total_steps=1500 experiment=smoke"),
+        ("Acrobot-v1", "algo=a2c"),
+        ("Acrobot-v1", "algo=nstep"),
+    ]
+    assert [int(r["runs"]) for r in rows] == [1, 2, 2, 2, 2]
+    assert result.stdout.startswith("9 runs in 5 groups on 2 envs, 9 finished")
+    assert "\nCartPole-v1: 5 runs in 3 groups\n" in result.stdout and "\nAcrobot-v1: 4 runs in 2 groups\n" in result.stdout
+    markdown = (tmp_path / "out" / "report.md").read_text()
+    assert "## CartPole-v1" in markdown and "## Acrobot-v1" in markdown
+    import matplotlib.image
+
+    image = matplotlib.image.imread(tmp_path / "out" / "learning_curves.png")
+    height, width = image.shape[:2]
+    assert width > 1.5 * height  # two panels side by side
+
+
+def test_trial_directories_are_looked_into_for_their_seed_runs(sweep, tmp_path):
+    trials = tmp_path / "multirun"
+    for trial, jobs in (("0", ("0", "1")), ("1", ("2", "3"))):  # a2c seeds 0, 1; nstep seeds 0, 1
+        directory = trials / trial
+        shutil.copytree(sweep / jobs[0] / ".hydra", directory / ".hydra")  # the sweep job's, Hydra's
+        _edit_yaml(directory / ".hydra" / "overrides.yaml", lambda o: [*o, "trial_seeds=2"])
+        (directory / "trial.json").write_text(json.dumps({"seeds": [0, 1]}))
+        for job in jobs:
+            seed = json.loads((sweep / job / "summary.json").read_text())["seed"]
+            run = directory / f"seed_{seed}"
+            shutil.copytree(sweep / job, run)
+            _edit_yaml(run / ".hydra" / "config.yaml", lambda cfg: {**cfg, "trial_seeds": 2})
+    # A seed run without Hydra's own files takes the trial's.
+    (trials / "1" / "seed_1" / ".hydra" / "overrides.yaml").unlink()
+    (trials / "1" / "seed_1" / ".hydra" / "hydra.yaml").unlink()
+
+    assert [p.relative_to(trials.resolve()).as_posix() for p in find_run_dirs([trials])] == [
+        "0/seed_0", "0/seed_1", "1/seed_0", "1/seed_1"]
+    assert find_run_dirs([trials / "0"]) == find_run_dirs([trials])[:2]
+    groups, rows = build_report([trials])
+    assert [(r["group"], r["runs"], r["finished"], r["seeds"]) for r in rows] == [
+        ("algo=a2c", 2, 2, "0 1"), ("algo=nstep", 2, 2, "0 1")]

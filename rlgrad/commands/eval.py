@@ -1,8 +1,9 @@
 """``rlgrad eval RUN_DIR [key=value ...]``: evaluate a trained policy, optionally record a video.
 
-Keys: ``checkpoint=best|last|PATH`` (default best), ``episodes=N`` (10), ``deterministic=true|false``
-(default: the run's ``eval.deterministic``), ``seed=N`` (default: the run's seed), ``video=true``
-(one more episode rendered to ``RUN_DIR/videos/``), ``device=cpu|cuda|auto``.
+Keys (``rlgrad eval --help``): ``checkpoint=best|last|PATH`` (default best), ``episodes=N``
+(default: the run's ``eval.episodes``, as training evaluated), ``deterministic=true|false`` (default:
+the run's ``eval.deterministic``), ``seed=N`` (default: the run's seed), ``video=true`` (one more
+episode rendered to ``RUN_DIR/videos/``), ``device=cpu|cuda|auto``.
 
 The episodes run on the same batched :class:`~rlgrad.evaluation.Evaluator` that training uses, so
 a deterministic evaluation with the same seed gives the same returns every time. Results go to
@@ -23,30 +24,44 @@ import torch
 
 from rlgrad.artifacts import load_trained_policy
 from rlgrad.build import eval_seed, resolve_device
-from rlgrad.commands import parse_key_values
+from rlgrad.commands import CommandSpec, Key, parse_key_values
 from rlgrad.envs import EnvActions, make_env
 from rlgrad.errors import UserError
 from rlgrad.evaluation import Evaluator
 
-ALLOWED = {"checkpoint": str, "episodes": int, "deterministic": bool, "seed": int, "video": bool, "device": str}
-DEFAULT_EPISODES = 10
+SPEC = CommandSpec(
+    name="eval", usage="RUN_DIR [key=value ...]",
+    summary="Evaluate a trained policy of a run directory (or a .pt checkpoint); optionally record a video.",
+    keys={
+        "checkpoint": Key(str, "best", "best | last | a file in RUN_DIR/checkpoints | any .pt path"),
+        "episodes": Key(int, "the run's eval.episodes", "episodes to play, in parallel envs"),
+        "deterministic": Key(bool, "the run's eval.deterministic", "argmax / mean action; false samples"),
+        "seed": Key(int, "the run's seed", "seeds the evaluation envs"),
+        "video": Key(bool, "false", "also record one episode to RUN_DIR/videos/"),
+        "device": Key(str, "cpu", "cpu | cuda | auto"),
+    },
+    examples=["outputs/a2c-cartpole/2026-01-01_12-00-00-000000",
+              "outputs/a2c-cartpole/2026-01-01_12-00-00-000000 episodes=50 checkpoint=last",
+              "outputs/a2c-cartpole/2026-01-01_12-00-00-000000 video=true deterministic=false"],
+)
 TIMESTAMP = "%Y-%m-%d_%H-%M-%S-%f"  # the run directories' format; microseconds keep two evals apart
 VIDEO_SEED_OFFSET = 2_000_003  # the video episode is not one of the evaluated ones
 
 
 def eval_command(args: list[str], debug: bool) -> dict:
     """Parse ``args``, evaluate, print the result, write ``eval_<timestamp>.json``; returns the record."""
-    paths, options = parse_key_values(args, ALLOWED, positional=1)
+    paths, options = parse_key_values(args, SPEC)
     if not paths:
-        raise UserError("rlgrad eval needs a run directory: rlgrad eval RUN_DIR [episodes=10 checkpoint=best]")
+        raise UserError("rlgrad eval needs a run directory: rlgrad eval RUN_DIR [episodes=20 checkpoint=best] "
+                        "(rlgrad eval --help)")
     return evaluate_run(paths[0], **options)
 
 
-def evaluate_run(target: str | Path, checkpoint: str = "best", episodes: int = DEFAULT_EPISODES,
+def evaluate_run(target: str | Path, checkpoint: str = "best", episodes: int | None = None,
                  deterministic: bool | None = None, seed: int | None = None, video: bool = False,
                  device: str = "cpu") -> dict:
     """Evaluate the policy of ``target`` (a run directory or ``.pt`` file); see the module docstring."""
-    if episodes < 1:
+    if episodes is not None and episodes < 1:
         raise UserError(f"episodes={episodes} is invalid: give at least one episode, for example episodes=10")
     if seed is not None and seed < 0:
         raise UserError(f"seed={seed} is invalid: give a seed >= 0")
@@ -56,6 +71,7 @@ def evaluate_run(target: str | Path, checkpoint: str = "best", episodes: int = D
     trained = load_trained_policy(target, checkpoint, torch_device)
     config = trained.config
     deterministic = config.eval.deterministic if deterministic is None else deterministic
+    episodes = config.eval.episodes if episodes is None else episodes  # as training evaluated it
     seed = config.seed if seed is None else seed
 
     started = time.monotonic()

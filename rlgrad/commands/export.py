@@ -3,8 +3,8 @@
 Keys: ``format=torchscript|onnx`` (default torchscript), ``checkpoint=best|last|PATH`` (default
 best), ``out=FILE`` (default ``RUN_DIR/export/policy_<checkpoint>.pt`` or ``.onnx``).
 
-The exported module takes a batch of observations ``obs`` (float32, ``[batch, obs_dim]``) and
-returns the deterministic action (argmax / mean, clipped to the action bounds) and, for discrete
+The exported module takes a batch of observations ``obs`` (float32, ``[batch, obs_dim]``; the
+TorchScript module also takes one unbatched observation ``[obs_dim]``) and returns the deterministic action (argmax / mean, clipped to the action bounds) and, for discrete
 actions, the action probabilities:
 
 - discrete: ``(action int64 [batch], probs float32 [batch, n])``
@@ -28,12 +28,23 @@ import torch
 from torch import Tensor, nn
 
 from rlgrad.artifacts import load_trained_policy
-from rlgrad.commands import parse_key_values
+from rlgrad.commands import CommandSpec, Key, parse_key_values
 from rlgrad.distributions import CategoricalHead
 from rlgrad.errors import UserError
 
-ALLOWED = {"format": str, "checkpoint": str, "out": str}
 FORMATS = {"torchscript": ".pt", "onnx": ".onnx"}
+SPEC = CommandSpec(
+    name="export", usage="RUN_DIR [key=value ...]",
+    summary="Write a run's policy as a self-contained file (needs only torch or onnxruntime), checked "
+            "against the checkpoint on random observations.",
+    keys={
+        "format": Key(str, "torchscript", "torchscript | onnx"),
+        "checkpoint": Key(str, "best", "best | last | a file in RUN_DIR/checkpoints | any .pt path"),
+        "out": Key(str, "RUN_DIR/export/policy_<checkpoint>.pt or .onnx", "where the file goes"),
+    },
+    examples=["outputs/a2c-cartpole/2026-01-01_12-00-00-000000",
+              "outputs/a2c-cartpole/2026-01-01_12-00-00-000000 format=onnx out=cartpole.onnx"],
+)
 CHECK_BATCH = 64
 ATOL = 1e-5
 
@@ -71,7 +82,8 @@ def exportable(policy, action_space: gym.Space) -> nn.Module:
         module = DiscretePolicy(policy.trunk, policy.actor.logits)
     else:
         module = ContinuousPolicy(policy.trunk, policy.actor.mean, action_space.low, action_space.high)
-    return module.eval()
+    # An inference module: its outputs carry no autograd graph (no grad_fn) for users to drop.
+    return module.eval().requires_grad_(False)
 
 
 def reference_outputs(policy, action_space: gym.Space, obs: Tensor) -> tuple[Tensor, ...]:
@@ -164,7 +176,7 @@ def max_difference(expected: tuple[Tensor, ...], actual: tuple[np.ndarray, ...])
 
 def export_command(args: list[str], debug: bool) -> Path:
     """Parse ``args``, export, check the export, print where it went; returns the file's path."""
-    paths, options = parse_key_values(args, ALLOWED, positional=1)
+    paths, options = parse_key_values(args, SPEC)
     if not paths:
         raise UserError("rlgrad export needs a run directory: rlgrad export RUN_DIR format=torchscript|onnx")
     return export_run(paths[0], **options)

@@ -1,22 +1,34 @@
-"""``rlgrad report PATH... [out=DIR plot=true|false]``: compare runs and sweeps.
+"""``rlgrad report PATH... [out=DIR plot=true|false baseline=GROUP curve=eval|train]``: compare runs.
 
-Every directory under each PATH that holds ``.hydra/config.yaml`` is a run. Runs whose configs are
-equal except for ``seed`` (and keys that do not change an experiment: ``resume``, ``progress``)
-form a group, named by the overrides that differ between groups (``algo=a2c algo.lr=0.001``).
-Per group, over the runs that finished (``summary.json`` status ``completed`` or ``solved``):
+Every directory under each PATH that holds ``.hydra/config.yaml`` is a run (a trial directory,
+holding ``trial.json``, is looked into: its ``seed_<s>/`` sub-runs are the runs). Runs are split by
+environment (``env.id``): each env is a section of its own, with its own table and plot panel.
+Within an env, runs whose configs are equal except for ``seed`` (and keys that do not change an
+experiment: ``resume``, ``progress``, ``trial_seeds``) form a group, named by the overrides that
+differ between the env's groups (``algo=a2c algo.lr=0.001``). Per group, over the runs that
+finished (``summary.json`` status ``completed`` or ``solved``):
 
 - final and best evaluation return: mean ± sample std over seeds, and the IQM (interquartile
   mean: the mean of the middle 50 %, robust to one lucky or unlucky seed);
-- how many runs solved (reached ``stop_return``), the median env steps and wall seconds to do so;
+- how many of the runs that had a ``stop_return`` solved, the median env steps and wall seconds
+  to do so;
 - mean steps per second.
 
+``baseline=GROUP`` compares every other group of an env with that env's baseline group on final
+evaluation return: the probability of improvement (rliable's ``P(X > Y)`` over seeds) with a
+95 % bootstrap CI, and a 95 % bootstrap CI of the IQM difference.
+
 Failed, interrupted and unfinished runs (no ``summary.json``: still running, or killed) are
-counted and listed apart, never averaged in. Outputs: the table on stdout, ``report.md``,
-``report.csv`` (full precision) and ``learning_curves.png`` (evaluation return vs env steps, the
-mean over seeds with a 95 % bootstrap confidence band) in ``out=DIR`` (default: the first PATH).
+counted and listed apart, never averaged in. Outputs: the tables on stdout, ``report.md``,
+``report.csv`` (full precision, one row per group, with its env) and ``learning_curves.png`` (one
+panel per env: return vs env steps, the mean over seeds with a 95 % bootstrap confidence band; the
+evaluation return, or with ``curve=train`` the training episodes' return) in ``out=DIR``
+(default: the first PATH).
 
 The statistics are pure functions of plain numbers (:func:`iqm`, :func:`mean_std`,
-:func:`bootstrap_band`, :func:`group_stats`, :func:`interpolate_curve`), testable without files.
+:func:`bootstrap_band`, :func:`probability_of_improvement`, :func:`bootstrap_difference_ci`,
+:func:`compare`, :func:`group_stats`, :func:`interpolate_curve`, :func:`training_curve`),
+testable without files.
 """
 
 from __future__ import annotations
@@ -26,32 +38,63 @@ import json
 import math
 import os
 import re
+import textwrap
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from rlgrad.commands import parse_key_values
+from rlgrad.commands import CommandSpec, Key, parse_key_values
 from rlgrad.errors import UserError
 from rlgrad.rundir import CONFIG as RUN_CONFIG
-from rlgrad.rundir import EVAL, FINISHED, OVERRIDES, SUMMARY
+from rlgrad.rundir import EPISODES, EVAL, FINISHED, HYDRA_CONFIG, OVERRIDES, SUMMARY, TRIAL, TRIAL_RUN_PREFIX
 
-ALLOWED = {"out": str, "plot": bool}
+CURVES = ("eval", "train")
+SPEC = CommandSpec(
+    name="report", usage="PATH... [key=value ...]",
+    summary="Compare runs and sweeps under PATH...: per env a table (stdout, report.md, report.csv) and a "
+            "panel of learning_curves.png.",
+    keys={
+        "out": Key(str, "the first PATH", "where report.md, report.csv and learning_curves.png go"),
+        "plot": Key(bool, "true", "write learning_curves.png"),
+        "baseline": Key(str, "none", "a group name (algo=reinforce): P(improvement) and IQM-difference CIs vs it"),
+        "curve": Key(str, "eval", "eval (evaluation returns) | train (training episodes' returns)"),
+    },
+    examples=["outputs/multirun/2026-01-01_12-00-00-000000",
+              "outputs/multirun/A outputs/multirun/B out=reports/a_vs_b",
+              "outputs/multirun/2026-01-01_12-00-00-000000 baseline=algo=reinforce curve=train"],
+    positional=-1,
+)
 UNFINISHED = "unfinished"  # no summary.json: still running, or killed before it could write one
 # Keys that never make two runs different experiments: grouping and group names ignore them.
-IGNORED_KEYS = ("seed", "resume", "progress")
+IGNORED_KEYS = ("seed", "resume", "progress", "trial_seeds")
+# The env is the section a group is listed in, so it is never part of a group's name.
+SECTION_KEYS = ("env", "env.id", "env.name")
 CONFIDENCE = 0.95
 RESAMPLES = 2000
 GRID_POINTS = 100
+MIN_SEEDS = 3  # below this many finished runs per group a comparison is noise
+TRAIN_WINDOW = 10  # curve=train: each run's episode returns smoothed over this many episodes
+COMPARISON_COLUMNS = [
+    "baseline", "prob_improvement", "prob_improvement_low", "prob_improvement_high",
+    "iqm_difference", "iqm_difference_low", "iqm_difference_high",
+]
 CSV_COLUMNS = [
-    "group", "runs", "finished", "failed", "interrupted", "unfinished", "seeds",
+    "env", "group", "runs", "finished", "failed", "interrupted", "unfinished", "seeds",
     "final_return_mean", "final_return_std", "final_return_iqm",
     "best_return_mean", "best_return_std", "best_return_iqm",
-    "solved", "solve_steps_median", "solve_seconds_median", "sps_mean",
+    "solved", "stop_return_runs", "solve_steps_median", "solve_seconds_median", "sps_mean",
+    *COMPARISON_COLUMNS,
 ]
 
 
 # ---- pure statistics ---------------------------------------------------------------------------
+def _values(values) -> np.ndarray:
+    """The numbers of ``values`` as a float array, None and NaN left out."""
+    x = np.asarray([v for v in values if v is not None], dtype=float)
+    return x[~np.isnan(x)]
+
+
 def mean_std(values) -> tuple[float, float]:
     """Mean and sample standard deviation (ddof=1) over seeds; std is NaN for a single value.
 
@@ -64,6 +107,14 @@ def mean_std(values) -> tuple[float, float]:
     return float(x.mean()), float(x.std(ddof=1)) if x.size > 1 else math.nan
 
 
+def iqm_rows(samples) -> np.ndarray:
+    """The IQM of every row of ``samples`` (``[rows, n]``, no NaN): see :func:`iqm`."""
+    x = np.sort(np.asarray(samples, dtype=float), axis=-1)
+    n = x.shape[-1]
+    cut = int(0.25 * n)
+    return x[..., cut:n - cut].mean(axis=-1)
+
+
 def iqm(values) -> float:
     """Interquartile mean: the mean of the middle 50 % (``floor(n/4)`` values cut from each end).
 
@@ -73,11 +124,8 @@ def iqm(values) -> float:
     >>> iqm([0.0, 1.0, 2.0, 100.0])
     1.5
     """
-    x = np.sort(np.asarray([v for v in values if v is not None], dtype=float))
-    if x.size == 0:
-        return math.nan
-    cut = int(0.25 * x.size)
-    return float(x[cut:x.size - cut].mean())
+    x = np.asarray([v for v in values if v is not None], dtype=float)
+    return float(iqm_rows(x[None])[0]) if x.size else math.nan
 
 
 def median(values) -> float:
@@ -123,6 +171,105 @@ def bootstrap_ci(values, confidence: float = CONFIDENCE, resamples: int = RESAMP
     return float(low[0]), float(high[0])
 
 
+def _probability_rows(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """P(X > Y) (ties 1/2) for every row pair of ``x`` ``[r, n]`` and ``y`` ``[r, m]``."""
+    out = np.empty(x.shape[0])
+    chunk = max(1, 4_000_000 // (x.shape[1] * y.shape[1]))  # bounds the [chunk, n, m] comparison
+    for start in range(0, x.shape[0], chunk):
+        diff = x[start:start + chunk, :, None] - y[start:start + chunk, None, :]
+        out[start:start + chunk] = ((diff > 0) + 0.5 * (diff == 0)).mean(axis=(1, 2))
+    return out
+
+
+def probability_of_improvement(x, y) -> float:
+    """P(X > Y): the chance that a random seed of ``x`` beats a random seed of ``y``, ties 1/2.
+
+    The Mann-Whitney U statistic of ``x`` over ``y`` divided by ``n * m``, as rliable's
+    probability of improvement (None and NaN values are left out; NaN if either side is empty).
+
+    >>> probability_of_improvement([1, 2, 3], [0, 0, 0])
+    1.0
+    >>> probability_of_improvement([1, 2], [1, 3])  # pairs 1v1, 1v3, 2v1, 2v3: (0.5 + 0 + 1 + 0) / 4
+    0.375
+    """
+    x, y = _values(x), _values(y)
+    if x.size == 0 or y.size == 0:
+        return math.nan
+    return float(_probability_rows(x[None], y[None])[0])
+
+
+def _bootstrap_pairs(x: np.ndarray, y: np.ndarray, resamples: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """``resamples`` resamplings of the seeds of each group, within the group: ``[r, n]``, ``[r, m]``."""
+    rng = np.random.default_rng(seed)
+    return (x[rng.integers(0, x.size, size=(resamples, x.size))],
+            y[rng.integers(0, y.size, size=(resamples, y.size))])
+
+
+def _percentiles(values: np.ndarray, confidence: float) -> tuple[float, float]:
+    alpha = (1.0 - confidence) / 2
+    low, high = np.quantile(values, [alpha, 1.0 - alpha])
+    return float(low), float(high)
+
+
+def bootstrap_probability_ci(x, y, confidence: float = CONFIDENCE, resamples: int = RESAMPLES,
+                             seed: int = 0) -> tuple[float, float]:
+    """Percentile-bootstrap CI of :func:`probability_of_improvement`, seeds resampled per group.
+
+    >>> bootstrap_probability_ci([1, 2, 3], [0, 0, 0])
+    (1.0, 1.0)
+    """
+    x, y = _values(x), _values(y)
+    if x.size == 0 or y.size == 0:
+        return math.nan, math.nan
+    xs, ys = _bootstrap_pairs(x, y, resamples, seed)
+    return _percentiles(_probability_rows(xs, ys), confidence)
+
+
+def bootstrap_difference_ci(x, y, statistic=iqm_rows, confidence: float = CONFIDENCE,
+                            resamples: int = RESAMPLES, seed: int = 0) -> tuple[float, float]:
+    """Percentile-bootstrap CI of ``statistic(x) - statistic(y)``, seeds resampled per group.
+
+    ``statistic`` maps ``[resamples, n]`` to ``[resamples]`` (default: :func:`iqm_rows`).
+
+    >>> bootstrap_difference_ci([5, 5, 5], [2, 2, 2, 2])
+    (3.0, 3.0)
+    """
+    x, y = _values(x), _values(y)
+    if x.size == 0 or y.size == 0:
+        return math.nan, math.nan
+    xs, ys = _bootstrap_pairs(x, y, resamples, seed)
+    return _percentiles(statistic(xs) - statistic(ys), confidence)
+
+
+def compare(x, y, min_seeds: int = MIN_SEEDS, seed: int = 0) -> dict:
+    """A group's values ``x`` against the baseline's ``y``: the numbers of one comparison.
+
+    ``runs``/``baseline_runs`` count the values; below ``min_seeds`` on either side the
+    statistics are NaN (``meaningful`` is False): a bootstrap over one or two seeds says nothing.
+    """
+    x, y = _values(x), _values(y)
+    out = {"runs": int(x.size), "baseline_runs": int(y.size), "meaningful": min(x.size, y.size) >= min_seeds,
+           "prob_improvement": math.nan, "prob_improvement_low": math.nan, "prob_improvement_high": math.nan,
+           "iqm_difference": math.nan, "iqm_difference_low": math.nan, "iqm_difference_high": math.nan}
+    if out["meaningful"]:
+        out["prob_improvement"] = probability_of_improvement(x, y)
+        out["prob_improvement_low"], out["prob_improvement_high"] = bootstrap_probability_ci(x, y, seed=seed)
+        out["iqm_difference"] = iqm(x) - iqm(y)
+        out["iqm_difference_low"], out["iqm_difference_high"] = bootstrap_difference_ci(x, y, seed=seed)
+    return out
+
+
+def comparison_sentence(name: str, baseline: str, c: dict) -> str:
+    """One comparison in words (stdout and report.md)."""
+    if not c["meaningful"]:
+        return (f"{name} vs {baseline}: not meaningful with {c['runs']} and {c['baseline_runs']} finished runs "
+                f"(needs at least {MIN_SEEDS} in each)")
+    return (f"{name} beats {baseline} on final return with probability {c['prob_improvement']:.2f} "
+            f"({CONFIDENCE:.0%} CI {c['prob_improvement_low']:.2f}-{c['prob_improvement_high']:.2f}); "
+            f"IQM difference {c['iqm_difference']:+.1f} "
+            f"({CONFIDENCE:.0%} CI {c['iqm_difference_low']:+.1f} to {c['iqm_difference_high']:+.1f})")
+
+
 def interpolate_curve(steps, values, grid, hold_last: bool = False) -> np.ndarray:
     """``values`` at ``steps`` linearly interpolated onto ``grid``; NaN outside the run's steps.
 
@@ -152,21 +299,71 @@ def common_grid(curves: list[tuple[np.ndarray, np.ndarray]], points: int = GRID_
     return np.array([start]) if stop <= start else np.linspace(start, stop, points)
 
 
+def rolling_mean(values, window: int) -> np.ndarray:
+    """Trailing mean over the last ``window`` values (over the values so far at the start).
+
+    >>> rolling_mean([1, 2, 3, 4], 2).tolist()
+    [1.0, 1.5, 2.5, 3.5]
+    """
+    x = np.asarray(values, dtype=float)
+    total = np.concatenate([[0.0], np.cumsum(x)])
+    count = np.arange(1, x.size + 1)
+    return (total[1:] - total[np.maximum(count - window, 0)]) / np.minimum(count, window)
+
+
+def training_curve(steps, returns, window: int = TRAIN_WINDOW) -> tuple[np.ndarray, np.ndarray]:
+    """Per-episode training returns -> one point per step at which episodes ended.
+
+    Episodes in step order (file order within a step), smoothed by :func:`rolling_mean`; several
+    episodes end at the same step (one update, several envs or workers), and the point there is the
+    mean of the last ``window`` episodes finished by then.
+
+    >>> [a.tolist() for a in training_curve([10, 10, 20], [1.0, 3.0, 5.0], window=2)]
+    [[10.0, 20.0], [2.0, 4.0]]
+    """
+    steps, returns = np.asarray(steps, dtype=float), np.asarray(returns, dtype=float)
+    if steps.size == 0:
+        return steps, returns
+    order = np.argsort(steps, kind="stable")
+    steps, smoothed = steps[order], rolling_mean(returns[order], window)
+    last = np.append(steps[1:] != steps[:-1], True)  # the last episode of every step
+    return steps[last], smoothed[last]
+
+
 def group_stats(summaries: list[dict]) -> dict:
-    """The table's numbers for one group, from the ``summary.json`` dicts of its finished runs."""
+    """The table's numbers for one group, from the ``summary.json`` dicts of its finished runs.
+
+    ``solved`` counts only the runs that had a ``stop_return`` (``stop_return_runs``): a run
+    without one could not be solved, and ``solved`` is None when no run had one.
+    """
     final = [s.get("final_eval_return") for s in summaries]
     best = [s.get("best_eval_return") for s in summaries]
     solved = [s for s in summaries if s.get("solved_at_step") is not None]
+    attempted = [s for s in summaries if s.get("stop_return") is not None or s.get("solved_at_step") is not None]
     final_mean, final_std = mean_std(final)
     best_mean, best_std = mean_std(best)
     return {
         "final_return_mean": final_mean, "final_return_std": final_std, "final_return_iqm": iqm(final),
         "best_return_mean": best_mean, "best_return_std": best_std, "best_return_iqm": iqm(best),
-        "solved": len(solved),
+        "solved": len(solved) if attempted else None,
+        "stop_return_runs": len(attempted),
         "solve_steps_median": median([s["solved_at_step"] for s in solved]),
         "solve_seconds_median": median([s.get("solved_at_seconds") for s in solved]),
         "sps_mean": mean_std([s.get("sps") for s in summaries])[0],
     }
+
+
+def match_names(value: str, names: list[str]) -> list[str]:
+    """The names ``value`` picks: the one equal to it, else every one that contains it.
+
+    >>> match_names("algo=a2c", ["algo=a2c", "algo=a2c algo.lr=0.001"])
+    ['algo=a2c']
+    >>> match_names("reinforce", ["algo=a2c", "algo=reinforce"])
+    ['algo=reinforce']
+    """
+    if value in names:
+        return [value]
+    return [name for name in names if value in name]
 
 
 # ---- run directories ---------------------------------------------------------------------------
@@ -180,6 +377,8 @@ class Run:
     status: str  # completed | solved | failed | interrupted | unfinished | unreadable | ...
     steps: np.ndarray = field(default_factory=lambda: np.zeros(0))  # eval.csv
     returns: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    # curve=train: the smoothed training_curve of episodes.csv; None when the run has no episodes.csv
+    train: tuple[np.ndarray, np.ndarray] | None = None
 
     @property
     def finished(self) -> bool:
@@ -189,11 +388,24 @@ class Run:
     def seed(self):
         return self.config.get("seed")
 
+    @property
+    def env(self) -> str:
+        env = self.config.get("env") if isinstance(self.config, dict) else None
+        env_id = env.get("id") if isinstance(env, dict) else None
+        return str(env_id or (self.summary or {}).get("env") or "?")
+
+    def curve(self, kind: str) -> tuple[np.ndarray, np.ndarray] | None:
+        """``(steps, returns)`` of the eval or train curve; None when the run has none."""
+        if kind == "train":
+            return self.train
+        return (self.steps, self.returns) if self.steps.size else None
+
 
 @dataclass
 class Group:
     name: str
     runs: list[Run]
+    env: str = "?"
 
     @property
     def finished(self) -> list[Run]:
@@ -211,8 +423,9 @@ def _natural_key(path: Path) -> list:
 def find_run_dirs(paths: list[str | Path]) -> list[Path]:
     """Run directories in or under ``paths`` (a run directory contains ``.hydra/config.yaml``).
 
-    In the order of ``paths``, each path's runs sorted naturally (``sweep/2`` before ``sweep/10``);
-    a run reached twice is listed once.
+    A trial directory (it holds ``trial.json`` beside Hydra's ``.hydra/``) is not a run: its
+    ``seed_<s>/`` sub-directories are. In the order of ``paths``, each path's runs sorted
+    naturally (``sweep/2`` before ``sweep/10``); a run reached twice is listed once.
     """
     found: dict[Path, None] = {}
     for raw in paths:
@@ -223,7 +436,9 @@ def find_run_dirs(paths: list[str | Path]) -> list[Path]:
             raise UserError(f"'{path}' is not a directory: give run or sweep directories")
         here = []
         for root, dirs, _files in os.walk(path):
-            if (Path(root) / RUN_CONFIG).is_file():
+            if (Path(root) / TRIAL).is_file():
+                dirs[:] = [d for d in dirs if d.startswith(TRIAL_RUN_PREFIX)]
+            elif (Path(root) / RUN_CONFIG).is_file():
                 here.append(Path(root).resolve())
                 dirs.clear()  # runs do not nest
             else:
@@ -245,16 +460,34 @@ def _read_yaml(path: Path):
 
 def read_eval_curve(path: Path) -> tuple[np.ndarray, np.ndarray]:
     """``(steps, return_mean)`` from a run's eval.csv; empty arrays when there is none."""
-    steps, returns = [], []
+    return _read_columns(path, "step", "return_mean")
+
+
+def read_episodes(path: Path) -> tuple[np.ndarray, np.ndarray] | None:
+    """``(step, return)`` of every training episode in a run's episodes.csv; None when there is none."""
+    return _read_columns(path, "step", "return") if path.is_file() else None
+
+
+def _read_columns(path: Path, x: str, y: str) -> tuple[np.ndarray, np.ndarray]:
+    xs, ys = [], []
     if path.is_file():
         with path.open(newline="") as f:
             for row in csv.DictReader(f):
                 try:
-                    steps.append(float(row["step"]))
-                    returns.append(float(row["return_mean"]))
+                    x_value, y_value = float(row[x]), float(row[y])
                 except (KeyError, TypeError, ValueError):
                     continue  # a torn last line of a killed run
-    return np.asarray(steps), np.asarray(returns)
+                xs.append(x_value)
+                ys.append(y_value)
+    return np.asarray(xs), np.asarray(ys)
+
+
+def _hydra_file(path: Path, name: Path) -> Path:
+    """A run's Hydra file; a trial's seed run without its own gets the trial's (same command)."""
+    own = path / name
+    if not own.is_file() and (path.parent / TRIAL).is_file():
+        return path.parent / name
+    return own
 
 
 def load_run(path: Path) -> Run:
@@ -263,10 +496,10 @@ def load_run(path: Path) -> Run:
         config = _read_yaml(path / RUN_CONFIG) or {}
     except Exception as exc:
         raise UserError(f"cannot read {path / RUN_CONFIG}: {str(exc).splitlines()[0] if str(exc) else exc}") from None
-    overrides_path = path / OVERRIDES
+    overrides_path = _hydra_file(path, OVERRIDES)
     overrides = [str(o) for o in (_read_yaml(overrides_path) or [])] if overrides_path.is_file() else []
     choices = {}
-    hydra_path = path / ".hydra" / "hydra.yaml"
+    hydra_path = _hydra_file(path, HYDRA_CONFIG)
     if hydra_path.is_file():
         try:
             hydra_cfg = _read_yaml(hydra_path) or {}
@@ -283,6 +516,14 @@ def load_run(path: Path) -> Run:
             summary, status = None, "unreadable"
     steps, returns = read_eval_curve(path / EVAL)
     return Run(path, config, overrides, choices, summary, status, steps, returns)
+
+
+def load_training_curves(runs: list[Run], window: int = TRAIN_WINDOW) -> None:
+    """Read and smooth the episodes.csv of every finished run (only curve=train needs them)."""
+    for run in runs:
+        if run.finished:
+            episodes = read_episodes(run.path / EPISODES)
+            run.train = None if episodes is None else training_curve(*episodes, window=window)
 
 
 # ---- groups and their names --------------------------------------------------------------------
@@ -311,7 +552,8 @@ def parse_override(text: str) -> tuple[str, str]:
 
 
 def _ignored_override(key: str) -> bool:
-    return key.split(".")[0] in IGNORED_KEYS or key.startswith("hydra") or key.startswith("~")
+    return (key.split(".")[0] in IGNORED_KEYS or key.startswith("hydra") or key.startswith("~")
+            or key in SECTION_KEYS)
 
 
 def format_value(value) -> str:
@@ -333,6 +575,9 @@ def format_value(value) -> str:
     return json.dumps(value) if isinstance(value, (list, dict)) else str(value)
 
 
+DEFAULT = "default"  # the value of a key a run does not have: an optional group not chosen
+
+
 def _value_of(run: Run, key: str, overrides: dict[str, str], short: bool = True) -> str:
     """The value of ``key`` for ``run``: its override, else its group choice, else its config.
 
@@ -347,32 +592,34 @@ def _value_of(run: Run, key: str, overrides: dict[str, str], short: bool = True)
     if key in flat:
         return spell(flat[key])
     node = run.config.get(key) if isinstance(run.config, dict) else None
-    return format_value(node) if node is not None else "default"
+    return format_value(node) if node is not None else DEFAULT
 
 
 def name_groups(groups: list[list[Run]]) -> list[str]:
     """One readable, unique name per group: ``key=value`` for the overrides that differ.
 
-    Values come from each group's first run's overrides; a group that did not override a key that
-    others did gets its value from its config. When overrides do not tell groups apart (runs
-    started by different commands, or configs edited between runs), the config keys that differ
-    are added; a numbered suffix is the last resort.
+    Meant for the groups of one env (its section names the env: ``env``, ``env.id`` and
+    ``env.name`` never appear). Values come from each group's first run's overrides; a group that
+    did not override a key that others did gets its value from its config, and leaves the key
+    out where it has none (``experiment`` not chosen: at its default). Keys equal in every group
+    are left out. When overrides do not tell groups apart (runs started by different commands,
+    or configs edited between runs), the config keys that differ are added; a numbered suffix is
+    the last resort.
     """
     reps = [g[0] for g in groups]
     parsed = [dict(parse_override(o) for o in r.overrides if not _ignored_override(parse_override(o)[0])) for r in reps]
     keys = list(dict.fromkeys(k for p in parsed for k in p))
     if len(groups) == 1:
         name = " ".join(f"{k}={format_value(v)}" for k, v in parsed[0].items())
-        cfg = reps[0].config
-        return [name or f"{(cfg.get('algo') or {}).get('name', '?')} {(cfg.get('env') or {}).get('id', '?')}"]
+        return [name or f"algo={(reps[0].config.get('algo') or {}).get('name', '?')}"]
 
     def differing(short: bool) -> tuple[list[str], list[str]]:
         table = [{k: _value_of(r, k, p, short) for k in keys} for r, p in zip(reps, parsed, strict=True)]
         varying = [k for k in keys if len({row[k] for row in table}) > 1]
-        return varying, [" ".join(f"{k}={row[k]}" for k in varying) for row in table]
+        return varying, [" ".join(f"{k}={row[k]}" for k in varying if row[k] != DEFAULT) for row in table]
 
     def clash(names: list[str]) -> bool:
-        return len(set(names)) < len(names) or "" in names
+        return len(set(names)) < len(names)
 
     varying, names = differing(short=True)
     if clash(names):  # values that differ only past 4 digits (Optuna's floats): spell them in full
@@ -393,20 +640,56 @@ def name_groups(groups: list[list[Run]]) -> list[str]:
 
 
 def group_runs(runs: list[Run]) -> list[Group]:
-    """Runs with equal configs (seed and ignored keys aside), in the order they first appear."""
-    by_key: dict[str, list[Run]] = {}
+    """Runs with equal configs (seed and ignored keys aside), env by env in the order they appear."""
+    by_env: dict[str, dict[str, list[Run]]] = {}
     for run in runs:
-        by_key.setdefault(experiment_key(run.config), []).append(run)
-    members = list(by_key.values())
-    return [Group(name, runs) for name, runs in zip(name_groups(members), members, strict=True)]
+        by_env.setdefault(run.env, {}).setdefault(experiment_key(run.config), []).append(run)
+    groups = []
+    for env, by_key in by_env.items():
+        members = list(by_key.values())
+        groups += [Group(name, runs, env) for name, runs in zip(name_groups(members), members, strict=True)]
+    return groups
+
+
+def sections(groups: list[Group]) -> list[tuple[str, list[Group]]]:
+    """``(env, its groups)`` in the order the envs first appear."""
+    by_env: dict[str, list[Group]] = {}
+    for group in groups:
+        by_env.setdefault(group.env, []).append(group)
+    return list(by_env.items())
+
+
+def pick_baselines(value: str, groups: list[Group]) -> dict[str, list[Group]]:
+    """env -> its groups that ``baseline=value`` names (:func:`match_names`); one is its baseline.
+
+    An env where it names none or several has no baseline; a value that gives no env one is a
+    one-line error listing the names to choose from.
+    """
+    picked = {env: [g for g in members if g.name in match_names(value, [m.name for m in members])]
+              for env, members in sections(groups)}
+    if not any(len(matches) == 1 for matches in picked.values()):
+        several = next((matches for matches in picked.values() if len(matches) > 1), None)
+        if several:
+            raise UserError(f"baseline={value} matches {len(several)} groups on {several[0].env}: "
+                            f"{', '.join(g.name for g in several)}; give one name in full")
+        every = list(dict.fromkeys(g.name for g in groups))
+        raise UserError(f"baseline={value} matches no group: give one of {', '.join(every)}")
+    return picked
+
+
+def final_returns(group: Group) -> list:
+    """The final evaluation returns of a group's finished runs: what comparisons compare."""
+    return [(r.summary or {}).get("final_eval_return") for r in group.finished]
 
 
 # ---- the table ---------------------------------------------------------------------------------
-def group_row(group: Group) -> dict:
-    """One row of report.csv: counts, seeds and :func:`group_stats` of the finished runs."""
+def group_row(group: Group, comparison: dict | None = None, baseline: str = "") -> dict:
+    """One row of report.csv: counts, seeds, :func:`group_stats` and the comparison, if any."""
     finished = group.finished
     seeds = sorted({r.seed for r in finished if r.seed is not None})
+    comparison = comparison or {}
     return {
+        "env": group.env,
         "group": group.name,
         "runs": len(group.runs),
         "finished": len(finished),
@@ -415,6 +698,9 @@ def group_row(group: Group) -> dict:
         "unfinished": len(group.runs) - len(finished) - group.count("failed") - group.count("interrupted"),
         "seeds": " ".join(str(s) for s in seeds),
         **group_stats([r.summary for r in finished]),
+        **{k: comparison.get(k, math.nan) for k in COMPARISON_COLUMNS},
+        "baseline": comparison.get("baseline", baseline),
+        "comparison": comparison or None,  # for the sentences; report.csv has its numbers
     }
 
 
@@ -443,7 +729,8 @@ def display_rows(rows: list[dict]) -> tuple[list[str], list[list[str]]]:
             r["group"], f"{r['finished']}/{r['runs']}",
             _pm(r["final_return_mean"], r["final_return_std"]), _num(r["final_return_iqm"]),
             _pm(r["best_return_mean"], r["best_return_std"]), _num(r["best_return_iqm"]),
-            f"{r['solved']}/{r['finished']}", _num(r["solve_steps_median"], ",.0f"), _num(r["solve_seconds_median"]),
+            "-" if r["solved"] is None else f"{r['solved']}/{r['stop_return_runs']}",
+            _num(r["solve_steps_median"], ",.0f"), _num(r["solve_seconds_median"]),
             _num(r["sps_mean"], ",.0f"), ", ".join(others) or "-",
         ])
     return header, cells
@@ -473,8 +760,13 @@ def _relative(path: Path, root: Path | None) -> str:
     return str(path)
 
 
+def _label(group: Group, several_envs: bool) -> str:
+    return f"{group.env} {group.name}" if several_envs else group.name
+
+
 def excluded_lines(groups: list[Group], root: Path | None) -> list[str]:
     """One line per run left out of the statistics, with its status and why."""
+    several_envs = len(sections(groups)) > 1
     lines = []
     for group in groups:
         for run in group.runs:
@@ -487,9 +779,16 @@ def excluded_lines(groups: list[Group], root: Path | None) -> list[str]:
                       "unreadable": "summary.json is not valid JSON"}.get(run.status, "")
             error = (run.summary or {}).get("error")
             parts = [p for p in (detail, f"at step {steps:,}" if steps else "", str(error).splitlines()[0][:160] if error else "") if p]
-            lines.append(f"{_relative(run.path, root)} [{group.name}, seed {run.seed}]: {run.status}"
+            lines.append(f"{_relative(run.path, root)} [{_label(group, several_envs)}, seed {run.seed}]: {run.status}"
                          + (f" ({'; '.join(parts)})" if parts else ""))
     return lines
+
+
+def no_curve_lines(groups: list[Group], root: Path | None) -> list[str]:
+    """curve=train: the finished runs left out of the plot because they have no episodes.csv."""
+    several_envs = len(sections(groups)) > 1
+    return [f"{_relative(run.path, root)} [{_label(group, several_envs)}, seed {run.seed}]: no {EPISODES}"
+            for group in groups for run in group.finished if run.train is None]
 
 
 def write_csv(rows: list[dict], path: Path) -> None:
@@ -501,10 +800,10 @@ def write_csv(rows: list[dict], path: Path) -> None:
 
 
 # ---- the plot ----------------------------------------------------------------------------------
-def group_curves(group: Group, grid: np.ndarray) -> np.ndarray:
-    """``[finished runs with an eval.csv, len(grid)]`` evaluation returns on ``grid``."""
-    rows = [interpolate_curve(r.steps, r.returns, grid, hold_last=r.status == "solved")
-            for r in group.finished if r.steps.size]
+def group_curves(group: Group, grid: np.ndarray, kind: str = "eval") -> np.ndarray:
+    """``[finished runs with a curve, len(grid)]`` returns of the ``kind`` curve on ``grid``."""
+    rows = [interpolate_curve(*curve, grid, hold_last=r.status == "solved")
+            for r in group.finished if (curve := r.curve(kind)) is not None and curve[0].size]
     return np.vstack(rows) if rows else np.zeros((0, grid.size))
 
 
@@ -520,8 +819,60 @@ def steps_formatter(largest: float):
     return label
 
 
-def plot_learning_curves(groups: list[Group], path: Path) -> bool:
-    """Write the learning-curve PNG; False when no finished run has an evaluation to draw."""
+def panel_layout(panels: int) -> tuple[int, int]:
+    """``(rows, columns)`` of the plot's grid: one panel per env, at most 3 side by side."""
+    columns = 1 if panels == 1 else 2 if panels <= 4 else 3
+    return math.ceil(panels / columns), columns
+
+
+LEGEND_INSIDE = 5  # entries that fit inside a panel; more go below it, in two columns
+LEGEND_WIDTH = 38  # characters per legend line: a longer group name is wrapped
+
+
+def _draw_panel(ax, env: str, groups: list[Group], kind: str, color_of: dict) -> None:
+    from matplotlib.ticker import FuncFormatter
+
+    curves = [c for g in groups for r in g.finished if (c := r.curve(kind)) is not None and c[0].size]
+    grid = common_grid(curves)
+    for group in groups:
+        samples = group_curves(group, grid, kind)
+        if samples.shape[0] == 0:
+            continue
+        color = color_of[group.name]
+        # Draw only where every run of the group has a value: where a run's curve has not started
+        # or has already ended, the mean over the others would jump.
+        covered = (~np.isnan(samples)).all(axis=0)
+        mean = np.where(covered, samples.mean(axis=0), np.nan)
+        low, high = bootstrap_band(np.where(covered, samples, np.nan))
+        label = textwrap.fill(f"{group.name} (n={samples.shape[0]})", LEGEND_WIDTH)
+        ax.plot(grid, mean, color=color, linewidth=1.8, label=label, marker="o" if grid.size == 1 else None)
+        ax.fill_between(grid, low, high, color=color, alpha=0.2, linewidth=0)
+    stops = {(r.summary or {}).get("stop_return") for g in groups for r in g.finished}
+    if len(stops) == 1 and None not in stops:
+        stop = stops.pop()
+        ax.axhline(stop, color="gray", linestyle="--", linewidth=1, label=f"stop_return = {stop:g}")
+    ax.set_title(env, fontsize=11)
+    ax.set_xlabel("environment steps")
+    ax.set_ylabel("evaluation return (mean over episodes)" if kind == "eval"
+                  else f"training return (rolling mean of {TRAIN_WINDOW} episodes)")
+    ax.grid(True, alpha=0.3)
+    ax.xaxis.set_major_formatter(FuncFormatter(steps_formatter(float(grid.max()))))
+    if not _legend_lines(groups):
+        ax.legend(fontsize=8, loc="best")
+    else:  # below the panel, where constrained layout makes room for it
+        ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.16), ncols=2, frameon=False)
+
+
+def _legend_lines(groups: list[Group]) -> int:
+    """Lines a panel's legend takes below it; 0: few short entries, that fit inside the panel."""
+    lines = [len(textwrap.wrap(f"{g.name} (n=00)", LEGEND_WIDTH)) for g in groups] + [1]  # + stop_return
+    if len(lines) <= LEGEND_INSIDE and max(lines) == 1:
+        return 0
+    return sum(sorted(lines, reverse=True)[: math.ceil(len(lines) / 2)])  # two columns, at most
+
+
+def plot_learning_curves(groups: list[Group], path: Path, kind: str = "eval") -> bool:
+    """Write the learning-curve PNG, one panel per env; False when there is no curve to draw."""
     try:
         import matplotlib
     except ImportError:
@@ -529,65 +880,77 @@ def plot_learning_curves(groups: list[Group], path: Path) -> bool:
 
     matplotlib.use("Agg")  # no display needed; also keeps pyplot out of any GUI loop
     from matplotlib.figure import Figure
-    from matplotlib.ticker import FuncFormatter
 
-    curves = [(r.steps, r.returns) for g in groups for r in g.finished if r.steps.size]
-    grid = common_grid(curves)
-    if grid.size == 0:
+    panels = [(env, members) for env, members in sections(groups)
+              if any(r.curve(kind) is not None and r.curve(kind)[0].size for g in members for r in g.finished)]
+    if not panels:
         return False
-    fig = Figure(figsize=(9, 5.5), dpi=110)
-    ax = fig.add_subplot()
-    colors = matplotlib.colormaps["tab10" if len(groups) <= 10 else "tab20"]
-    for i, group in enumerate(groups):
-        samples = group_curves(group, grid)
-        if samples.shape[0] == 0:
-            continue
-        color = colors(i % colors.N)
-        # Draw only where every run of the group has a value: where a run's curve has not started
-        # or has already ended, the mean over the others would jump.
-        covered = (~np.isnan(samples)).all(axis=0)
-        mean = np.where(covered, samples.mean(axis=0), np.nan)
-        low, high = bootstrap_band(np.where(covered, samples, np.nan))
-        ax.plot(grid, mean, color=color, linewidth=1.8, label=f"{group.name} (n={samples.shape[0]})",
-                marker="o" if grid.size == 1 else None)
-        ax.fill_between(grid, low, high, color=color, alpha=0.2, linewidth=0)
-    stops = {(r.summary or {}).get("stop_return") for g in groups for r in g.finished}
-    if len(stops) == 1 and None not in stops:
-        stop = stops.pop()
-        ax.axhline(stop, color="gray", linestyle="--", linewidth=1, label=f"stop_return = {stop:g}")
-    envs = sorted({str((r.summary or {}).get("env") or (r.config.get("env") or {}).get("id")) for g in groups for r in g.finished})
-    ax.set_title(f"Evaluation return on {', '.join(envs)}\nmean over seeds, shaded: {CONFIDENCE:.0%} bootstrap CI of the mean",
-                 fontsize=11)
-    ax.set_xlabel("environment steps")
-    ax.set_ylabel("evaluation return (mean over episodes)")
-    ax.grid(True, alpha=0.3)
-    ax.xaxis.set_major_formatter(FuncFormatter(steps_formatter(float(grid.max()))))
-    if len(groups) > 8:
-        ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0)
-    else:
-        ax.legend(fontsize=8, loc="best")
-    fig.tight_layout()
-    fig.savefig(path)
+    rows, columns = panel_layout(len(panels))
+    legend = max(_legend_lines(members) for _, members in panels)
+    width, height = (9.0, 5.5) if len(panels) == 1 else (6.0 * columns, 4.4 * rows)
+    height += rows * (0.16 * legend + 0.3) if legend else 0  # room for the legends below the panels
+    fig = Figure(figsize=(width, height), dpi=110, layout="constrained")
+    # With few names in all, one color per name in every panel (algo=a2c the same color on every
+    # env); else colors by position in each panel, so that neighbours differ.
+    names = list(dict.fromkeys(g.name for _, members in panels for g in members))
+    for i, (env, members) in enumerate(panels):
+        order = names if len(names) <= 10 else [g.name for g in members]
+        colors = matplotlib.colormaps["tab10" if len(order) <= 10 else "tab20"]
+        color_of = {name: colors(j % colors.N) for j, name in enumerate(order)}
+        _draw_panel(fig.add_subplot(rows, columns, i + 1), env, members, kind, color_of)
+    what = ("Evaluation return" if kind == "eval"
+            else f"Training return (each run: rolling mean over {TRAIN_WINDOW} episodes)")
+    fig.suptitle(f"{what}: mean over seeds, shaded: {CONFIDENCE:.0%} bootstrap CI of the mean", fontsize=11)
+    fig.savefig(path, bbox_inches="tight")  # the canvas grows if a legend below a panel would be cut
     return True
 
 
 # ---- the command -------------------------------------------------------------------------------
-def build_report(paths: list[str | Path]) -> tuple[list[Group], list[dict]]:
-    """Find, load and group the runs under ``paths``; the groups and their table rows."""
+def build_report(paths: list[str | Path], baseline: str | None = None) -> tuple[list[Group], list[dict]]:
+    """Find, load and group the runs under ``paths``; the groups and their table rows.
+
+    With ``baseline`` (a group name, or a unique part of one) every other group of an env is
+    compared with that env's baseline group, in its row's comparison columns.
+    """
     run_dirs = find_run_dirs(paths)
     if not run_dirs:
         shown = " ".join(str(p) for p in paths)
         raise UserError(f"no runs under {shown}: a run directory contains {RUN_CONFIG} (rlgrad train writes one)")
     groups = group_runs([load_run(d) for d in run_dirs])
-    return groups, [group_row(g) for g in groups]
+    matches = pick_baselines(baseline, groups) if baseline is not None else {}
+    rows = []
+    for group in groups:
+        base = matches[group.env][0] if len(matches.get(group.env, [])) == 1 else None
+        comparison = None
+        if base is not None and base is not group:
+            comparison = {"baseline": base.name, **compare(final_returns(group), final_returns(base))}
+        rows.append({**group_row(group, comparison, base.name if base is not None else ""),
+                     "baseline_matches": [g.name for g in matches.get(group.env, [])]})
+    return groups, rows
+
+
+def comparison_lines(env_rows: list[dict], env: str, baseline: str) -> list[str]:
+    """The comparisons of one env's rows in words; a line saying why where there are none."""
+    base = next((r["group"] for r in env_rows if r["baseline"] == r["group"]), None)
+    if base is None:
+        several = env_rows[0]["baseline_matches"] if env_rows else []
+        if several:
+            return [f"baseline={baseline} matches {len(several)} groups on {env} ({', '.join(several)}): nothing compared"]
+        return [f"no group matches baseline={baseline} on {env}: nothing to compare"]
+    lines = [comparison_sentence(r["group"], base, r["comparison"]) for r in env_rows if r["group"] != base]
+    return lines or [f"{base} is the only group on {env}: nothing to compare"]
 
 
 def report_command(args: list[str], debug: bool) -> dict:
     """Parse ``args``, build the report, print it and write its files; returns their paths and rows."""
-    paths, options = parse_key_values(args, ALLOWED, positional=-1)
+    paths, options = parse_key_values(args, SPEC)
     if not paths:
         raise UserError("rlgrad report needs a path: rlgrad report outputs/multirun/<date>_<time> [out=DIR]")
-    groups, rows = build_report(paths)
+    kind = options.get("curve", "eval")
+    if kind not in CURVES:
+        raise UserError(f"curve={kind} is not a curve: choose {' or '.join(CURVES)}")
+    baseline = options.get("baseline")
+    groups, rows = build_report(paths, baseline)
     out = Path(options["out"]) if "out" in options else Path(paths[0])
     try:
         out.mkdir(parents=True, exist_ok=True)
@@ -596,33 +959,63 @@ def report_command(args: list[str], debug: bool) -> dict:
 
     runs = [r.path for g in groups for r in g.runs]
     root = Path(os.path.commonpath(runs)) if len(runs) > 1 else None
-    header, cells = display_rows(rows)
+    envs = sections(groups)
     excluded = excluded_lines(groups, root)
     finished = sum(r["finished"] for r in rows)
-    counts = f"{_plural(len(runs), 'run')} in {_plural(len(groups), 'group')}, {finished} finished"
+    counts = (f"{_plural(len(runs), 'run')} in {_plural(len(groups), 'group')}"
+              + (f" on {_plural(len(envs), 'env')}" if len(envs) > 1 else "") + f", {finished} finished")
     files = {"markdown": out / "report.md", "csv": out / "report.csv", "plot": out / "learning_curves.png"}
 
     print(counts + (f" (under {root})" if root else ""))
-    print(text_table(header, cells))
+    md = [f"# rlgrad report\n\n{counts}" + (f" (under `{root}`)" if root else "") + ".\n"]
+    for env, members in envs:
+        env_rows = [r for g, r in zip(groups, rows, strict=True) if g.env == env]
+        header, cells = display_rows(env_rows)
+        env_runs = sum(len(g.runs) for g in members)
+        title = f"{env}: {_plural(env_runs, 'run')} in {_plural(len(members), 'group')}"
+        print(f"\n{title}")
+        print(text_table(header, cells))
+        md += [f"## {env}\n", f"{_plural(env_runs, 'run')} in {_plural(len(members), 'group')}, "
+               f"{sum(r['finished'] for r in env_rows)} finished.\n", markdown_table(header, cells), ""]
+        if baseline is not None:
+            lines = comparison_lines(env_rows, env, baseline)
+            print("\nfinal evaluation return vs the baseline:")
+            print("\n".join(f"  {line}" for line in lines))
+            md += ["Final evaluation return vs the baseline:\n", *(f"- {line}" for line in lines), ""]
     if excluded:
         print("\nnot included in the statistics:")
         print("\n".join(f"  {line}" for line in excluded))
 
     write_csv(rows, files["csv"])
-    plotted = options.get("plot", True) and plot_learning_curves(groups, files["plot"])
+    left_out = []
+    if options.get("plot", True) and kind == "train":
+        load_training_curves([r for g in groups for r in g.runs])
+        left_out = no_curve_lines(groups, root)
+        if left_out:
+            print(f"\nleft out of the training-return plot (no {EPISODES}):")
+            print("\n".join(f"  {line}" for line in left_out))
+    plotted = options.get("plot", True) and plot_learning_curves(groups, files["plot"], kind)
     if not plotted:
         files.pop("plot")
         if options.get("plot", True):
-            print("\nno learning curves: no finished run has an eval.csv")
-    md = [f"# rlgrad report\n\n{counts}" + (f" (under `{root}`)" if root else "") + ".\n",
-          markdown_table(header, cells), "",
-          "Returns: mean ± sample std over seeds and IQM (interquartile mean) of the finished runs' "
-          "final and best evaluation returns; *solved*: runs that reached `stop_return`, with the median "
-          "env steps and wall seconds they needed.\n"]
+            print(f"\nno learning curves: no finished run has an {EVAL if kind == 'eval' else EPISODES}")
+    md += ["Returns: mean ± sample std over seeds and IQM (interquartile mean) of the finished runs' "
+           "final and best evaluation returns; *solved*: of the runs that had a `stop_return`, those that "
+           "reached it (`-`: no run had one), with the median env steps and wall seconds they needed.\n"]
+    if baseline is not None:
+        md += [f"Comparisons with the baseline: the probability that a random seed of the group beats a random "
+               f"seed of the baseline on final evaluation return (`P(X > Y)`, ties counting 1/2, as in rliable) "
+               f"and the difference of their IQMs, each with a {CONFIDENCE:.0%} percentile-bootstrap confidence "
+               f"interval ({RESAMPLES} resamples of the seeds within each group); only with at least "
+               f"{MIN_SEEDS} finished runs in both groups.\n"]
     if excluded:
         md += ["## Not included in the statistics\n", *(f"- `{line}`" for line in excluded), ""]
     if plotted:
-        md += ["## Learning curves\n", "![learning curves](learning_curves.png)\n"]
+        what = ("evaluation return" if kind == "eval"
+                else f"training return, rolling mean over {TRAIN_WINDOW} episodes per run")
+        md += [f"## Learning curves ({what})\n", "![learning curves](learning_curves.png)\n"]
+        if left_out:
+            md += [f"Left out (no `{EPISODES}`):\n", *(f"- `{line}`" for line in left_out), ""]
     files["markdown"].write_text("\n".join(md))
     print("\nwrote " + ", ".join(str(p) for p in files.values()))
     return {"groups": groups, "rows": rows, "files": files}

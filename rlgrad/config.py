@@ -152,6 +152,9 @@ class TrainConfig:
     torch_threads: int = 1  # small nets run fastest on one thread; also keeps sweeps from oversubscribing
     device: str = "cpu"  # cpu | cuda | auto
     resume: str | None = None  # a run directory to continue
+    # resume= of a run whose envs could not be saved (envpool, Box2D): continue with new episodes
+    # instead of refusing (the resumed run then differs from an uninterrupted one)
+    resume_new_episodes: bool = False
     optimized_metric: str | None = None  # summary field returned to sweepers (Optuna)
     progress: str = "auto"  # auto (bar on a terminal, log lines otherwise) | bar | log | none
 

@@ -2,7 +2,9 @@
 
 The experiment is the checkpoint's config. Overrides may change only what does not change the
 experiment (budget, evaluation and checkpoint schedule, output); anything else (algo, env, model,
-seed...) is refused, since the resumed run would no longer be the run it continues.
+seed...) is refused, since the resumed run would no longer be the run it continues. A run whose
+envs could not be saved (envpool's, Box2D's) is refused too unless ``resume_new_episodes=true``:
+resume is exact, or it says it is not.
 """
 
 from __future__ import annotations
@@ -13,13 +15,13 @@ from omegaconf import DictConfig, OmegaConf
 
 from rlgrad import checkpoint
 from rlgrad.config import TrainConfig, load_config, to_container
+from rlgrad.errors import ConfigError
 from rlgrad.rundir import CONFIG as RUN_CONFIG
 from rlgrad.train import resolve_run_config
-from rlgrad.errors import ConfigError
 
 # Keys (or key prefixes ending in ".") that a resumed run may change.
 RESUMABLE = ("total_steps", "stop_return", "eval.", "checkpoint.", "log_every_steps", "progress",
-             "torch_threads", "device", "resume", "optimized_metric")
+             "torch_threads", "device", "resume", "optimized_metric", "resume_new_episodes")
 
 
 def check_run_dir(path: str | Path) -> Path:
@@ -72,6 +74,13 @@ def prepare_resume(cfg: DictConfig, task_overrides: list[str]) -> tuple[TrainCon
             OmegaConf.update(merged, key, OmegaConf.select(cfg, key), force_add=True)
     merged.resume = str(run_dir)
     config = load_config(merged)
+    if payload.get("env_state") is None and config.parallel.mode != "async" and not config.resume_new_episodes:
+        # Exact or refused: a run whose envs were not saved would silently differ from itself.
+        raise ConfigError(
+            f"resume={cfg.resume}: the run's envs ({config.env.id}, env.vectorization={config.env.vectorization}) "
+            "could not be saved in its checkpoint, so it cannot continue exactly; add resume_new_episodes=true "
+            "to continue with new episodes (the resumed run then differs from an uninterrupted one)"
+        )
     steps = payload["counters"]["env_steps"]
     if steps >= config.total_steps:
         raise ConfigError(

@@ -141,8 +141,9 @@ class Trainer:
 
     def load_state_dict(self, payload: dict) -> None:
         restored = self.learner.load_state_dict(payload)
-        if payload.get("env_state") is not None and not restored:
-            log.warning("env '%s' state cannot be restored: resumed episodes restart from a reset", self.config.env.id)
+        if not restored and self.config.parallel.mode != "async":
+            log.warning("the state of env '%s' (%s) was not restored: the training envs start new episodes",
+                        self.config.env.id, self.config.env.vectorization)
         self.counters = Counters(**payload["counters"])
         self.pending = UpdateStats.from_dict(payload["pending"])
         self.saved_sinks = payload.get("sinks") or {}

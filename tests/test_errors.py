@@ -1,6 +1,5 @@
 """Every user mistake: one line naming the value and the fix, exit code 2, no traceback, no fake run."""
 
-import json
 from pathlib import Path
 
 import pytest

@@ -11,9 +11,9 @@ import torch
 from conftest import compose_config, run_cli
 from rlgrad import checkpoint
 from rlgrad.artifacts import load_trained_policy
-from rlgrad.errors import CheckpointError, UserError
 from rlgrad.commands.eval import eval_command
 from rlgrad.commands.export import export_run, random_observations
+from rlgrad.errors import CheckpointError, UserError
 from rlgrad.train import train
 
 # torch 2.10+ marks TorchScript deprecated; loading it is what a user of format=torchscript does.

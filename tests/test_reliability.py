@@ -18,7 +18,6 @@ from rlgrad.errors import CheckpointError, Diverged
 from rlgrad.train import train
 from rlgrad.trainer import build_trainer
 
-
 RESUME_RUN = ("experiment=smoke", "progress=none", "total_steps=3000", "checkpoint.every_steps=1000",
               "checkpoint.keep=5", "seed=7")
 
@@ -36,7 +35,7 @@ def test_resume_from_a_checkpoint_matches_the_uninterrupted_run(tmp_path, vector
     saved_config = (stopped / ".hydra" / "config.yaml").read_text()
     result = run_cli("train", f"resume={stopped}")
     assert result.returncode == 0, result.stderr
-    assert "cannot be saved" not in result.stdout + result.stderr  # the env state was restored
+    assert "was not restored" not in result.stdout + result.stderr  # the env state was restored
     assert learning_rows(stopped / "metrics.csv") == learning_rows(full / "metrics.csv")
     assert learning_rows(stopped / "eval.csv") == learning_rows(full / "eval.csv")
     assert summary_of(stopped)["env_steps"] == summary_of(full)["env_steps"]
@@ -69,6 +68,21 @@ def test_resume_refuses_experiment_changes_and_allows_budget(tmp_path):
     steps = [int(r["step"]) for r in learning_rows(run_dir / "metrics.csv")]
     assert steps == sorted(set(steps))  # no duplicated rows, in order
     assert len(list(tmp_path.iterdir())) == 1  # no second run directory was made
+
+
+def test_resume_of_a_run_whose_envs_were_not_saved_is_refused_or_says_so(tmp_path):
+    pytest.importorskip("envpool")
+    run_dir = tmp_path / "run"
+    train(compose_config("env=acrobot", "env.vectorization=envpool", "experiment=smoke", "progress=none",
+                         "total_steps=600"), run_dir)
+    assert checkpoint.load(run_dir / "checkpoints" / "last.pt")["env_state"] is None  # C++ state: not saved
+    refused = run_cli("train", f"resume={run_dir}", "total_steps=1200")
+    assert refused.returncode == 2 and "cannot continue exactly; add resume_new_episodes=true" in refused.stderr
+    assert summary_of(run_dir)["env_steps"] < 1200  # nothing was touched
+    resumed = run_cli("train", f"resume={run_dir}", "total_steps=1200", "resume_new_episodes=true")
+    assert resumed.returncode == 0, resumed.stderr
+    assert "the training envs start new episodes" in resumed.stdout + resumed.stderr
+    assert summary_of(run_dir)["env_steps"] >= 1200
 
 
 def test_resume_refuses_a_checkpoint_from_another_run(tmp_path):

@@ -2,35 +2,31 @@
 
 from __future__ import annotations
 
-import difflib
-
 import gymnasium as gym
 import numpy as np
 import torch
 
-from rlgrad.config import EnvConfig
+from rlgrad.config import EnvConfig, env_spec
+from rlgrad.envs import envpool_backend
 from rlgrad.errors import ConfigError
 
 _VECTORIZATION_MODES = {"sync": "sync", "async": "async", "vector": "vector_entry_point"}
 
 
 def resolve_vectorization(cfg: EnvConfig) -> str:
-    """The backend ``env.vectorization=auto`` stands for with this env: the env's own
-    numpy-vectorized implementation where it has one, else sync. Other values are kept."""
+    """The backend ``env.vectorization=auto`` stands for with this env, fastest first: the env's own
+    numpy-vectorized implementation where it has one (CartPole's beats envpool), else envpool where
+    it is installed, has the env and takes every ``env.kwargs``, else sync. Other values are kept.
+
+    Cheap: envpool is imported (once) only when the env is one of gymnasium's own without a
+    numpy-vectorized implementation.
+    """
     if cfg.vectorization != "auto":
         return cfg.vectorization
-    spec = check_env_id(cfg.id)
-    return "vector" if spec.vector_entry_point is not None else "sync"
-
-
-def check_env_id(env_id: str) -> gym.envs.registration.EnvSpec:
-    """The spec of a registered id, or a ConfigError suggesting the closest registered names."""
-    try:
-        return gym.spec(env_id)
-    except gym.error.Error:
-        close = difflib.get_close_matches(env_id, list(gym.registry), n=3, cutoff=0.5)
-        hint = f"did you mean {', '.join(close)}?" if close else "see gymnasium.pprint_registry() for the ids"
-        raise ConfigError(f"unknown env.id '{env_id}': {hint}") from None
+    spec = env_spec(cfg.id)
+    if spec.vector_entry_point is not None:
+        return "vector"
+    return "envpool" if envpool_backend.can_step(cfg, spec) else "sync"
 
 
 def make_kwargs(cfg: EnvConfig) -> dict:
@@ -44,10 +40,15 @@ def make_vec_env(cfg: EnvConfig, num_envs: int, render_mode: str | None = None) 
     """``num_envs`` copies of ``cfg.id`` behind gymnasium's vector API, in next-step autoreset mode.
 
     ``vectorization=vector`` uses the env's own numpy-vectorized implementation (CartPole ships
-    one) and fails clearly for envs that have none.
+    one) and fails clearly for envs that have none; ``envpool`` builds
+    :class:`~rlgrad.envs.envpool_backend.EnvPoolVectorEnv`.
     """
-    spec = check_env_id(cfg.id)
+    spec = env_spec(cfg.id)
     mode = resolve_vectorization(cfg)
+    if mode == "envpool":
+        if render_mode is not None:
+            raise ConfigError("env.vectorization=envpool cannot render: use env.vectorization=sync")
+        return envpool_backend.make_vec_env(cfg, num_envs)
     if mode == "vector" and spec.vector_entry_point is None:
         raise ConfigError(
             f"env.vectorization=vector but '{cfg.id}' has no numpy-vectorized implementation: "
@@ -80,7 +81,7 @@ def env_spaces(cfg: EnvConfig) -> tuple[gym.Space, gym.Space]:
 
 def make_env(cfg: EnvConfig, render_mode: str | None = None) -> gym.Env:
     """One (non-vector) env, for rendering videos."""
-    check_env_id(cfg.id)
+    env_spec(cfg.id)
     kwargs = make_kwargs(cfg)
     if render_mode is not None:
         kwargs["render_mode"] = render_mode

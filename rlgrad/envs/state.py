@@ -2,7 +2,8 @@
 
 Supported: gymnasium's numpy-vectorized CartPole, and sync vector envs whose copies are classic
 control envs or rlgrad's Gridworld (their physical state, step counters and ``np_random``
-generators). Anything else returns ``None`` and a resumed run restarts its episodes.
+generators). Anything else returns ``None`` and a resumed run restarts its episodes: envpool's
+envs among them, whose state lives in C++.
 Every value is a tensor, number, string, list or dict, so checkpoints stay loadable with
 ``torch.load(weights_only=True)``.
 """
@@ -12,6 +13,8 @@ from __future__ import annotations
 import numpy as np
 import torch
 from gymnasium.vector import SyncVectorEnv
+
+from rlgrad.envs.envpool_backend import EnvPoolVectorEnv
 
 # Attributes of the unwrapped env that make up its dynamic state.
 _ENV_ATTRS = ("state", "steps_beyond_terminated", "last_u", "steps", "prev_done", "positions")
@@ -75,6 +78,8 @@ def _set_single_state(env, state: dict) -> None:
 
 
 def get_env_state(envs) -> dict | None:
+    if isinstance(envs, EnvPoolVectorEnv):  # first: as an rlgrad.envs class it passes _supported
+        return None
     if isinstance(envs, SyncVectorEnv):
         if not all(_supported(e.unwrapped) for e in envs.envs):
             return None
@@ -94,7 +99,7 @@ def set_env_state(envs, state: dict | None) -> bool:
             _set_single_state(env, env_state)
         envs._autoreset_envs = _decode(state["autoreset"])
         return True
-    if state["kind"] == "vector" and not isinstance(envs, SyncVectorEnv):
+    if state["kind"] == "vector" and not isinstance(envs, (SyncVectorEnv, EnvPoolVectorEnv)):
         _set_single_state(envs, state["env"])
         return True
     return False

@@ -1,0 +1,258 @@
+"""``env.vectorization=envpool``: EnvPool's C++ batched envs behind the gymnasium 1.x vector API.
+
+EnvPool already autoresets on the next step as gymnasium does: the step that ends an episode
+returns the real final observation, and the next one ignores its action and returns the reset
+observation with reward 0 and both flags false. What differs, and what the adapter does about it:
+
+- the time limit: envpool reports the step that reaches ``max_episode_steps`` as truncated and *not*
+  terminated, even when the env terminated there too (gymnasium says both, and a terminal state
+  must not be bootstrapped). The pool runs with a limit one step past the real one, so its flags
+  are the env's own, and the adapter applies the limit itself; it resets the envs it cut on their
+  next step, which then looks exactly like envpool's own reset step.
+- seeds: envpool fixes them when a pool is made (env ``i`` gets ``seed + i``, as gymnasium's
+  ``reset(seed=...)`` gives), so ``reset(seed=s)`` makes a new pool (about a millisecond);
+  ``reset()`` resets the envs of the current pool and their generators go on.
+- spaces are gymnasium's own (``gym.make(id)``): envpool's differ in places (LunarLander's
+  observation bounds, int64 Discrete while its C++ side takes int32 actions).
+- dtypes: actions go in as the C++ side's dtype, observations come out float32, rewards float64
+  (as gymnasium's sync vector env gives them). ``info`` is empty: rlgrad reads none of it.
+
+The envs' state lives in C++ and cannot be saved: a resumed envpool run starts new episodes.
+Importing this module does not import envpool (its import loads every suite: about a second).
+"""
+
+from __future__ import annotations
+
+import difflib
+import functools
+import importlib.util
+import inspect
+import warnings
+
+import gymnasium as gym
+import numpy as np
+from gymnasium.vector import AutoresetMode
+from gymnasium.vector.utils import batch_space
+
+from rlgrad.config import EnvConfig
+from rlgrad.errors import ConfigError
+
+NOT_INSTALLED = "env.vectorization=envpool needs envpool: pip install 'rlgrad[fast]'"
+# envpool options the adapter sets itself (env.num_envs, the seeds, env.max_episode_steps).
+_MANAGED_OPTIONS = {"num_envs", "batch_size", "seed", "env_seed", "max_episode_steps", "base_path",
+                    "gym_reset_return_info", "max_num_players"}
+# Measured: for classic control and Box2D at 16 envs one thread steps fastest; it also keeps
+# parallel workers and sweeps from oversubscribing the cores. env.kwargs.num_threads overrides it.
+_DEFAULT_OPTIONS = {"num_threads": 1}
+_NO_LIMIT = 2**31 - 1
+_MAX_SEED = 2**31  # envpool's seeds are int32
+
+
+@functools.cache
+def installed() -> bool:
+    return importlib.util.find_spec("envpool") is not None
+
+
+@functools.cache
+def task_ids() -> frozenset[str]:
+    """The ids envpool registers (imports envpool, once per process)."""
+    try:
+        import envpool
+    except ImportError as exc:
+        raise ConfigError(f"envpool is installed but cannot be imported ({exc}): "
+                          "reinstall it (pip install 'rlgrad[fast]') or use env.vectorization=sync") from None
+    return frozenset(envpool.list_all_envs())
+
+
+def can_step(cfg: EnvConfig, spec: gym.envs.registration.EnvSpec) -> bool:
+    """Whether ``env.vectorization=auto`` may pick envpool for this env."""
+    # envpool reimplements envs that gymnasium ships: an env registered from elsewhere (rlgrad's
+    # Gridworld) is never one of them, whatever its name, and is ruled out without importing envpool.
+    if not (isinstance(spec.entry_point, str) and spec.entry_point.startswith("gymnasium.envs.")):
+        return False
+    if not installed():
+        return False
+    try:
+        pool_options(cfg)
+    except ConfigError:  # an id envpool lacks, or env.kwargs only gymnasium takes
+        return False
+    return True
+
+
+def pool_options(cfg: EnvConfig) -> tuple[str, dict, dict]:
+    """``(envpool task id, envpool options, gymnasium kwargs)`` for ``cfg``, or a ConfigError.
+
+    A key of ``env.kwargs`` that is an envpool option of the task goes to envpool; the others are
+    gymnasium's and must name one of gymnasium's registered variants that envpool has too
+    (``continuous: true`` on LunarLander-v3 is LunarLanderContinuous-v3).
+    """
+    if not installed():
+        raise ConfigError(NOT_INSTALLED)
+    ids = task_ids()
+    if cfg.id not in ids:
+        close = difflib.get_close_matches(cfg.id, sorted(ids), n=3, cutoff=0.5)
+        hint = f"closest: {', '.join(close)}" if close else "see envpool.list_all_envs()"
+        raise ConfigError(f"env.vectorization=envpool: envpool has no env '{cfg.id}' ({hint}); "
+                          "use env.vectorization=sync")
+    import envpool
+
+    known = set(envpool.make_spec(cfg.id).config._fields) - _MANAGED_OPTIONS
+    options, gym_kwargs = dict(_DEFAULT_OPTIONS), {}
+    for key, value in cfg.kwargs.items():
+        (options if key in known else gym_kwargs)[key] = value
+    task_id = _variant(cfg.id, gym_kwargs, ids)
+    if task_id is None:
+        given = ", ".join(f"env.kwargs.{k}={v!r}" for k, v in gym_kwargs.items())
+        raise ConfigError(f"{given}: envpool's '{cfg.id}' has no such option (it takes "
+                          f"{', '.join(sorted(known))}); use env.vectorization=sync")
+    limit = time_limit(cfg)
+    options["max_episode_steps"] = _NO_LIMIT if limit is None else limit + 1  # the adapter cuts episodes
+    return task_id, options, gym_kwargs
+
+
+def time_limit(cfg: EnvConfig) -> int | None:
+    """The limit gymnasium would apply: ``env.max_episode_steps``, else the id's registered one."""
+    return cfg.max_episode_steps if cfg.max_episode_steps is not None else gym.spec(cfg.id).max_episode_steps
+
+
+def _variant(env_id: str, gym_kwargs: dict, ids: frozenset[str]) -> str | None:
+    """The id gymnasium registers for ``env_id`` with these kwargs, if envpool has it; None if none."""
+    spec = gym.spec(env_id)
+    if not gym_kwargs:
+        return env_id
+    try:
+        params = inspect.signature(gym.envs.registration.load_env_creator(spec.entry_point)).parameters
+    except Exception:  # an entry point that cannot be loaded or inspected: no variant is known
+        return None
+    defaults = {name: p.default for name, p in params.items() if p.default is not inspect.Parameter.empty}
+
+    def meaning(kwargs: dict) -> dict:  # kwargs equal to the constructor's defaults change nothing
+        return {k: v for k, v in kwargs.items() if k not in defaults or defaults[k] != v}
+
+    wanted = meaning({**spec.kwargs, **gym_kwargs})
+    for other in [spec, *gym.registry.values()]:  # the id itself first, before its other versions
+        if other.entry_point == spec.entry_point and other.id in ids and meaning(other.kwargs) == wanted:
+            return other.id
+    return None
+
+
+def _spaces(cfg: EnvConfig, gym_kwargs: dict, pool_spec) -> tuple[gym.Space, gym.Space]:
+    """gymnasium's spaces for this env, so checkpoints and policies match the other backends."""
+    try:
+        env = gym.make(cfg.id, disable_env_checker=True, **gym_kwargs)
+    except (gym.error.DependencyNotInstalled, ImportError):  # envpool without gymnasium's extra (Box2D)
+        with warnings.catch_warnings():  # envpool casts float64 bounds to float32 and gymnasium says so
+            warnings.simplefilter("ignore")
+            observation_space = pool_spec.gymnasium_observation_space
+        if isinstance(observation_space, gym.spaces.Box):
+            observation_space = gym.spaces.Box(observation_space.low, observation_space.high,
+                                               observation_space.shape, np.float32)
+        return observation_space, pool_spec.gymnasium_action_space
+    try:
+        observation_space, action_space = env.observation_space, env.action_space
+    finally:
+        env.close()
+    theirs = tuple(pool_spec.state_array_spec["obs"].shape) if "obs" in pool_spec.state_array_spec else None
+    if theirs is not None and observation_space.shape != theirs:
+        raise ConfigError(f"envpool's '{cfg.id}' observations have shape {theirs}, gymnasium's "
+                          f"{observation_space.shape}: use env.vectorization=sync")
+    return observation_space, action_space
+
+
+def make_vec_env(cfg: EnvConfig, num_envs: int) -> EnvPoolVectorEnv:
+    task_id, options, gym_kwargs = pool_options(cfg)  # first: it says when envpool is missing
+    import envpool
+
+    pool_spec = envpool.make_spec(task_id, **options)
+    observation_space, action_space = _spaces(cfg, gym_kwargs, pool_spec)
+    # Array actions are envpool's last action key (as envpool converts them itself).
+    action_dtype = list(pool_spec.action_array_spec.values())[-1].dtype
+    return EnvPoolVectorEnv(task_id, num_envs, options, time_limit(cfg), observation_space, action_space,
+                            action_dtype)
+
+
+class EnvPoolVectorEnv(gym.vector.VectorEnv):
+    """An envpool pool with gymnasium's next-step autoreset semantics (see the module docstring)."""
+
+    metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP}
+
+    def __init__(self, task_id: str, num_envs: int, options: dict, time_limit: int | None,
+                 observation_space: gym.Space, action_space: gym.Space, action_dtype: np.dtype):
+        self.task_id = task_id
+        self.num_envs = num_envs
+        self.options = options
+        self.time_limit = time_limit
+        self.single_observation_space = observation_space
+        self.single_action_space = action_space
+        self.observation_space = batch_space(observation_space, num_envs)
+        self.action_space = batch_space(action_space, num_envs)
+        self.action_dtype = action_dtype
+        self._pool = None  # made by the first reset, with its seed
+        self._ended = np.zeros(num_envs, dtype=bool)  # episode ended at the last step: this step resets it
+        self._cut = np.zeros(num_envs, dtype=bool)  # ended by the adapter's time limit: the adapter resets it
+        self._elapsed = np.zeros(num_envs, dtype=np.int64)
+
+    def _make_pool(self, seed: int | None) -> None:
+        import envpool
+
+        if self._pool is not None:
+            self._pool.close()
+        if seed is None:  # unseeded, as gymnasium's first unseeded reset is
+            seed = int(np.random.default_rng().integers(_MAX_SEED - self.num_envs))
+        # Env i gets seed + i (envpool's rule and gymnasium's); folded into envpool's int32 range.
+        seed = int(seed) % (_MAX_SEED - self.num_envs)
+        self._pool = envpool.make(self.task_id, env_type="gymnasium", num_envs=self.num_envs, seed=seed,
+                                  **self.options)
+        with warnings.catch_warnings():  # envpool builds its own spaces once, casting float64 bounds
+            warnings.simplefilter("ignore")  # to float32 (gymnasium warns); the adapter uses gymnasium's
+            self._pool.observation_space  # noqa: B018
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        if seed is not None or self._pool is None:
+            self._make_pool(seed)
+        obs, _ = self._pool.reset()
+        self._ended[:] = False
+        self._cut[:] = False
+        self._elapsed[:] = 0
+        return np.asarray(obs, dtype=np.float32), {}
+
+    def step(self, actions):
+        if self._pool is None:
+            raise gym.error.ResetNeeded("call reset() before step()")
+        actions = np.asarray(actions, dtype=self.action_dtype)
+        ended, cut = self._ended, self._cut
+        if not cut.any():  # envpool resets the envs it ended itself
+            obs, reward, terminated, _, _ = self._pool.step(actions)
+        elif cut.all():
+            obs, _ = self._pool.reset()
+            reward, terminated = np.zeros(self.num_envs), np.zeros(self.num_envs, dtype=bool)
+        else:  # step the others, reset the cut ones; results come back in envpool's env order
+            obs = np.empty((self.num_envs,) + self.single_observation_space.shape, dtype=np.float32)
+            reward, terminated = np.zeros(self.num_envs), np.zeros(self.num_envs, dtype=bool)
+            stepped = np.flatnonzero(~cut)
+            step_obs, step_reward, step_terminated, _, info = self._pool.step(actions[stepped], stepped)
+            obs[info["env_id"]], reward[info["env_id"]] = step_obs, step_reward
+            terminated[info["env_id"]] = step_terminated
+            reset_obs, info = self._pool.reset(np.flatnonzero(cut))
+            obs[info["env_id"]] = reset_obs
+        # envpool's own limit is one step past ours and never fires: its terminated is the env's own.
+        running = ~ended
+        self._elapsed += 1
+        self._elapsed[ended] = 0
+        terminated = terminated & running
+        if self.time_limit is None:
+            truncated = np.zeros(self.num_envs, dtype=bool)
+        else:  # both flags where the env terminated at the limit, as gymnasium's TimeLimit gives
+            truncated = (self._elapsed >= self.time_limit) & running
+        reward = np.multiply(reward, running, dtype=np.float64)
+        self._ended = terminated | truncated
+        self._cut = truncated & ~terminated
+        return np.asarray(obs, dtype=np.float32), reward, terminated, truncated, {}
+
+    def close_extras(self, **kwargs) -> None:
+        if self._pool is not None:
+            self._pool.close()
+            self._pool = None
+
+    def __repr__(self) -> str:
+        return f"EnvPoolVectorEnv({self.task_id}, num_envs={self.num_envs})"

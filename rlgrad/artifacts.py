@@ -116,11 +116,11 @@ def load_trained_policy(target: str | Path, checkpoint: str = "best", device: st
     observation_space, action_space = env_spaces(config.env)
     check_compatible(payload, config, observation_space, action_space, path)
     try:
-        # The checkpoint's model config describes the saved weights, whatever the run config says.
-        model_cfg = load_config(payload["config"]).model if payload.get("config") else config.model
+        # The checkpoint's config describes the saved weights, whatever the run config says.
+        trained = load_config(payload["config"]) if payload.get("config") else config
     except ConfigError as exc:
         raise CheckpointError(f"checkpoint '{path}' holds an invalid config: {exc}") from None
-    policy = build_policy(model_cfg, observation_space, action_space)
+    policy = build_policy(trained.model, observation_space, action_space, trained.algo)
     try:
         policy.load_state_dict(payload["model"])
     except (RuntimeError, KeyError, TypeError) as exc:

@@ -22,7 +22,7 @@ from rlgrad.algos import make_algorithm
 from rlgrad.config import AlgoConfig, ModelConfig, TrainConfig
 from rlgrad.envs import make_vec_env
 from rlgrad.errors import ConfigError
-from rlgrad.optim import Optimizer
+from rlgrad.optim import Optimizer, lr_schedule
 from rlgrad.policies import PolicyNetwork
 from rlgrad.rollout import Collector
 
@@ -63,8 +63,17 @@ def build_optimizer(cfg: AlgoConfig, params, state=None) -> Optimizer:
     return Optimizer(params, cfg.optimizer, cfg.lr, state=state)
 
 
-def build_policy(cfg: ModelConfig, observation_space: gym.Space, action_space: gym.Space) -> PolicyNetwork:
-    return PolicyNetwork(observation_space, action_space, cfg)
+def build_policy(cfg: ModelConfig, observation_space: gym.Space, action_space: gym.Space,
+                 algo: AlgoConfig | None = None) -> PolicyNetwork:
+    """The policy of ``cfg``; with ``algo.normalize_reward`` it also keeps the return statistics."""
+    normalize_reward = bool(getattr(algo, "normalize_reward", False))
+    return PolicyNetwork(observation_space, action_space, cfg, normalize_reward=normalize_reward,
+                         reward_clip=getattr(algo, "reward_clip", 10.0))
+
+
+def build_lr_schedule(config: TrainConfig):
+    """``lr_at(global step)`` for ``algo.lr_schedule``."""
+    return lr_schedule(config.algo.lr_schedule, config.algo.lr, config.total_steps)
 
 
 @dataclass
@@ -89,7 +98,8 @@ def build_agent(config: TrainConfig, rank: int = 0, device: torch.device | None 
     envs = make_vec_env(config.env, config.env.num_envs)
     try:
         if policy is None:
-            policy = build_policy(config.model, envs.single_observation_space, envs.single_action_space).to(device)
+            policy = build_policy(config.model, envs.single_observation_space, envs.single_action_space,
+                                  config.algo).to(device)
         collector = Collector(envs, policy, env_seed(config.seed, rank, config.env.num_envs), device)
         algorithm = make_algorithm(config.algo, policy, collector)
     except BaseException:

@@ -56,12 +56,17 @@ class ModelConfig:
     detach_critic: bool = False  # stop the critic's gradient at the shared trunk
     init: str = "orthogonal"  # orthogonal | default (torch's)
     log_std_init: float = 0.0  # Gaussian policies: initial log standard deviation
+    # Standardize observations with running statistics kept inside the policy (saved with the
+    # weights, frozen in evaluation, folded into exports), clipped to +-obs_clip.
+    normalize_obs: bool = False
+    obs_clip: float = 10.0
 
 
 @dataclass
 class AlgoConfig:
     name: str = MISSING  # reinforce | a2c | nstep | da2c
     lr: float = 2e-3
+    lr_schedule: str = "constant"  # constant | linear (from lr down to 0 at total_steps: the zoo's lin_<lr>)
     gamma: float = 0.99
     optimizer: str = "rmsprop"  # adam | rmsprop (alpha 0.99, eps 1e-5: Stable-Baselines3's A2C)
     max_grad_norm: float | None = 0.5  # null: no clipping
@@ -86,6 +91,10 @@ class ActorCriticConfig(AlgoConfig):
     entropy_coef: float = 0.0
     normalize_advantages: bool = False
     reward_scale: float = 0.1  # rewards are multiplied by it for learning (logged returns stay raw)
+    # Divide rewards (for learning) by the running std of the discounted return, clipped to
+    # +-reward_clip: SB3's VecNormalize(norm_reward=True). The statistics live in the policy.
+    normalize_reward: bool = False
+    reward_clip: float = 10.0
 
 
 @dataclass
@@ -120,7 +129,24 @@ class LoggerConfig:
     # Each is switched on by choosing it: logger=[csv,tensorboard] (the default), logger=[csv,mlflow].
     csv: bool = False  # metrics.csv, eval.csv, episodes.csv
     tensorboard: bool = False  # tb/
+    mlflow: bool = False  # an MLflow run (the mlflow extra); settings under mlflow.*
+    wandb: bool = False  # a Weights & Biases run (the wandb extra); settings under wandb.*
     strict: bool = False  # a tracker that fails stops the run (default: one warning, the other sinks go on)
+
+
+@dataclass
+class MlflowConfig:
+    tracking_uri: str | None = None  # null: MLFLOW_TRACKING_URI, else mlflow's default (./mlruns)
+    experiment: str = "rlgrad"  # the MLflow experiment the run goes into
+
+
+@dataclass
+class WandbConfig:
+    project: str = "rlgrad"
+    entity: str | None = None  # a team or user; null: your default entity
+    group: str | None = None  # W&B's run group (a sweep, a set of seeds)
+    tags: list[str] = field(default_factory=list)
+    mode: str = "online"  # online | offline (files under the run directory, synced later) | disabled
 
 
 @dataclass
@@ -143,6 +169,8 @@ class TrainConfig:
     model: ModelConfig = field(default_factory=ModelConfig)
     parallel: ParallelConfig = field(default_factory=ParallelConfig)
     logger: LoggerConfig = field(default_factory=LoggerConfig)
+    mlflow: MlflowConfig = field(default_factory=MlflowConfig)
+    wandb: WandbConfig = field(default_factory=WandbConfig)
     eval: EvalConfig = field(default_factory=EvalConfig)
     checkpoint: CheckpointConfig = field(default_factory=CheckpointConfig)
     seed: int = 0  # seeds python, numpy, torch and the envs (0 is a valid seed)
@@ -166,8 +194,10 @@ CHOICES = {
     "model.critic_activation": ("none", "tanh"),
     "model.init": ("orthogonal", "default"),
     "algo.optimizer": ("adam", "rmsprop"),
+    "algo.lr_schedule": ("constant", "linear"),
     "algo.returns": ("reward_to_go", "book"),
     "parallel.mode": ("none", "sync", "async"),
+    "wandb.mode": ("online", "offline", "disabled"),
     "device": ("cpu", "cuda", "auto"),
     "progress": ("auto", "bar", "log", "none"),
 }
@@ -420,6 +450,7 @@ def check_values(config: TrainConfig) -> None:
         need(algo.value_coef >= 0, "algo.value_coef", algo.value_coef, ">= 0")
         need(algo.entropy_coef >= 0, "algo.entropy_coef", algo.entropy_coef, ">= 0")
         need(algo.reward_scale > 0, "algo.reward_scale", algo.reward_scale, "> 0")
+        need(algo.reward_clip > 0, "algo.reward_clip", algo.reward_clip, "> 0")
 
     parallel = config.parallel
     need(parallel.workers >= 1, "parallel.workers", parallel.workers, ">= 1")
@@ -436,6 +467,7 @@ def check_values(config: TrainConfig) -> None:
          "a non-empty list of positive widths, for example model.hidden=[64,64]")
     need(all(h >= 1 for h in model.critic_hidden), "model.critic_hidden", model.critic_hidden,
          "a list of positive widths")
+    need(model.obs_clip > 0, "model.obs_clip", model.obs_clip, "> 0")
     need(config.total_steps >= 1, "total_steps", config.total_steps, ">= 1 (a budget in env steps)")
     need(config.seed >= 0, "seed", config.seed, ">= 0")
     need(config.log_every_steps >= 1, "log_every_steps", config.log_every_steps, ">= 1")

@@ -11,6 +11,7 @@ Hogwild launcher implements it too, over its workers' reports.
 
 from __future__ import annotations
 
+import contextlib
 import math
 
 import torch
@@ -19,6 +20,7 @@ from rlgrad import checkpoint
 from rlgrad.build import Agent
 from rlgrad.envs.state import get_env_state, set_env_state
 from rlgrad.errors import Diverged
+from rlgrad.normalization import moments
 from rlgrad.optim import Optimizer
 from rlgrad.stats import UpdateStats
 from rlgrad.world import LocalWorld, World
@@ -39,7 +41,9 @@ class Learner:
     """Updates ``agent.policy`` from the agent's own experience."""
 
     def __init__(self, agent: Agent, optimizer: Optimizer, max_grad_norm: float | None,
-                 world: World | None = None, rank: int = 0):
+                 world: World | None = None, rank: int = 0, lr_at=None, stats_lock=None):
+        """``lr_at(step)``: the learning rate at a global step (default: the optimizer's, constant);
+        ``stats_lock``: held while the normalization statistics change (Hogwild: shared ones)."""
         self.agent = agent
         self.policy = agent.policy
         self.optimizer = optimizer
@@ -48,25 +52,38 @@ class Learner:
         self.rank = rank
         self.workers = self.world.size
         self.parameters = list(self.policy.parameters())
+        base_lr = optimizer.lr
+        self.lr_at = lr_at or (lambda step: base_lr)
+        self.stats_lock = stats_lock or contextlib.nullcontext()
 
     def start(self) -> None:
         """Called once before the first update (the Hogwild launcher starts its workers here)."""
 
     def update(self, at_step: int = 0, stop: bool = False) -> UpdateStats:
         """One update; ``stop``: this process asks to stop (the returned ``stop`` is the world's)."""
-        batch = self.agent.algorithm.collect()
-        terms = self.agent.algorithm.losses(batch)
+        algorithm = self.agent.algorithm
+        self.optimizer.lr = self.lr_at(at_step)
+        batch = algorithm.collect()
+        terms = algorithm.losses(batch)
         loss = terms.pop("loss")
         self.optimizer.zero_grad(set_to_none=True)
         loss.backward()
         local = UpdateStats(steps=batch.steps, updates=1, returns=list(batch.episodes.returns),
                             lengths=list(batch.episodes.lengths), workers=[self.rank] * len(batch.episodes.returns),
                             stop=stop)
-        stats = self.world.exchange(self.parameters, local)
+        data = algorithm.statistics(batch)  # for the normalization statistics, added after the step
+        names = sorted(data)
+        packed = [moments(data[name]) for name in names]
+        stats, summed = self.world.exchange(self.parameters, local, torch.cat(packed) if packed else None)
         grad_norm = torch.nn.utils.clip_grad_norm_(self.parameters, self.max_norm, foreach=True)
-        values = {"loss": float(loss.detach()), **{k: float(v) for k, v in terms.items()}, "grad_norm": float(grad_norm)}
+        values = {"loss": float(loss.detach()), **{k: float(v) for k, v in terms.items()}, "grad_norm": float(grad_norm),
+                  "lr": self.optimizer.lr}
         check_finite(values, f"at step {at_step}" + (f" in worker {self.rank}" if self.rank else ""))
         self.optimizer.step()
+        if packed:
+            with self.stats_lock:  # the update learned with the statistics it acted with: now add its data
+                for name, part in zip(names, torch.split(summed, [p.numel() for p in packed]), strict=True):
+                    getattr(self.policy, name).add(part)
         stats.terms = values
         return stats
 
@@ -85,6 +102,7 @@ class Learner:
             "optimizer": self.optimizer.state_dict(),
             "rng": checkpoint.rng_state(),
             "collector": self.agent.collector.state_dict(),
+            "algorithm": self.agent.algorithm.state_dict(),
             "env_state": get_env_state(envs),
             "spaces": {"observation": str(envs.single_observation_space), "action": str(envs.single_action_space)},
         }
@@ -96,6 +114,7 @@ class Learner:
         checkpoint.set_rng_state(payload["rng"])
         restored = set_env_state(self.agent.envs, payload.get("env_state"))
         self.agent.collector.load_state_dict(payload["collector"], env_restored=restored)
+        self.agent.algorithm.load_state_dict(payload.get("algorithm"), env_restored=restored)
         return restored
 
     def close(self) -> None:

@@ -96,3 +96,17 @@ class Optimizer:
             for name, value in entry.items():
                 if name in self.state[position]:
                     self.state[position][name].copy_(torch.as_tensor(value))
+
+
+def lr_schedule(kind: str, lr: float, total_steps: int):
+    """``lr_at(step)``: ``constant``, or ``linear`` from ``lr`` at step 0 down to 0 at ``total_steps``
+    (rl-zoo's ``lin_<lr>``). A function of the global step: a resumed run continues it exactly.
+
+    >>> at = lr_schedule("linear", 1e-3, 1000)
+    >>> at(0), at(250), at(1000), at(2000)
+    (0.001, 0.00075, 0.0, 0.0)
+    """
+    if kind == "linear":
+        return lambda step: lr * max(0.0, 1.0 - step / total_steps)
+    return lambda step: lr
+

@@ -22,6 +22,7 @@ from torch.nn import functional as F
 
 from rlgrad.config import ModelConfig
 from rlgrad.distributions import CategoricalHead, check_observation_space, make_action_head
+from rlgrad.normalization import RunningNorm
 
 ACTIVATIONS = {
     "tanh": nn.Tanh,
@@ -53,9 +54,15 @@ def mlp(in_dim: int, widths: list[int], activation: str) -> nn.Sequential:
 
 
 class PolicyNetwork(nn.Module):
-    def __init__(self, observation_space: gym.Space, action_space: gym.Space, cfg: ModelConfig):
+    """``normalize_reward``: keep the running statistics of the discounted return here too
+    (``return_norm``, see :mod:`rlgrad.normalization`), for ``algo.normalize_reward``."""
+
+    def __init__(self, observation_space: gym.Space, action_space: gym.Space, cfg: ModelConfig,
+                 normalize_reward: bool = False, reward_clip: float = 10.0):
         super().__init__()
         obs_dim = check_observation_space(observation_space)
+        self.obs_norm = RunningNorm(obs_dim, cfg.obs_clip) if cfg.normalize_obs else None
+        self.return_norm = RunningNorm((), reward_clip) if normalize_reward else None
         self.has_critic = cfg.critic
         self.shared = cfg.shared or not cfg.critic
         self.detach_critic = cfg.detach_critic
@@ -85,6 +92,9 @@ class PolicyNetwork(nn.Module):
         if self.has_critic:
             nn.init.orthogonal_(self.critic[-1].weight, gain=1.0)
 
+    def _observe(self, obs: Tensor) -> Tensor:
+        return obs if self.obs_norm is None else self.obs_norm.normalize(obs)
+
     def _value(self, obs: Tensor, actor_features: Tensor) -> Tensor:
         if self.critic_trunk is not None:
             features = run_mlp(self.critic_trunk, obs)
@@ -94,18 +104,21 @@ class PolicyNetwork(nn.Module):
         return torch.tanh(value) if self.squash_value else value
 
     def forward(self, obs: Tensor):
-        """``(distribution, value)``; value is None for a policy-only network."""
+        """``(distribution, value)``; value is None for a policy-only network. ``obs`` are raw:
+        the policy normalizes them itself when ``model.normalize_obs``."""
+        obs = self._observe(obs)
         features = run_mlp(self.trunk, obs)
         dist = self.actor.forward(features)
         value = self._value(obs, features) if self.has_critic else None
         return dist, value
 
     def act(self, obs: Tensor, deterministic: bool = False) -> Tensor:
-        dist = self.actor.forward(run_mlp(self.trunk, obs))
+        dist = self.actor.forward(run_mlp(self.trunk, self._observe(obs)))
         return dist.mode() if deterministic else dist.sample()
 
     def predict_values(self, obs: Tensor) -> Tensor:
         if not self.has_critic:
             raise RuntimeError("this policy has no critic (model.critic=false)")
+        obs = self._observe(obs)
         return self._value(obs, run_mlp(self.trunk, obs) if self.critic_trunk is None else None)
 

@@ -92,3 +92,29 @@ def gae(
         running = deltas[t] + gamma * gae_lambda * not_done[t] * running
         advantages[t] = running
     return advantages, advantages + values
+
+
+def running_discounted_returns(rewards: Tensor, done: Tensor, valid: Tensor, carry: Tensor,
+                               gamma: float) -> tuple[Tensor, Tensor]:
+    """The discounted return accumulated so far in each env, at every step: what
+    ``algo.normalize_reward`` takes the standard deviation of (SB3's VecNormalize).
+
+    ``R_t = gamma * R_{t-1} + r_t``, restarted at 0 after an episode ends; ``carry`` is each env's
+    ``R`` before this rollout (``[N]``). Autoreset rows (``valid`` false) add nothing. Returns
+    ``(R [T, N], the carry for the next rollout)``.
+
+    >>> R, carry = running_discounted_returns(torch.tensor([[1.0], [1.0], [0.0], [2.0]]),
+    ...     torch.tensor([[False], [True], [False], [False]]), torch.tensor([[True], [True], [False], [True]]),
+    ...     torch.zeros(1), gamma=0.5)
+    >>> R.squeeze(1).tolist(), carry.tolist()
+    ([1.0, 1.5, 0.0, 2.0], [2.0])
+    """
+    out = torch.empty_like(rewards)
+    running = carry.clone()
+    not_done = 1.0 - done.to(rewards.dtype)
+    valid = valid.to(rewards.dtype)
+    for t in range(rewards.shape[0]):
+        running = (gamma * running + rewards[t]) * valid[t] + running * (1.0 - valid[t])
+        out[t] = running
+        running = running * not_done[t]
+    return out, running

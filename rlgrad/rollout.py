@@ -45,6 +45,10 @@ class Rollout:
     steps: int  # real env transitions in this rollout
     episodes: EpisodeStats
 
+    def new_observations(self) -> Tensor:
+        """The observations this rollout brought (obs[0] came with the previous one), as rows."""
+        return self.obs[1:].flatten(0, 1)
+
 
 @dataclass
 class EpisodeBatch:
@@ -55,6 +59,10 @@ class EpisodeBatch:
     rewards: list[Tensor] = field(default_factory=list)  # [L_i]
     steps: int = 0
     episodes: EpisodeStats = field(default_factory=EpisodeStats)
+
+    def new_observations(self) -> Tensor:
+        """Every observation the episodes saw, as rows."""
+        return torch.cat(self.obs)
 
 
 class Collector:

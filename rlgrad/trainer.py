@@ -20,7 +20,7 @@ import numpy as np
 import torch
 
 from rlgrad import rundir
-from rlgrad.build import build_agent, build_optimizer, eval_seed, resolve_device
+from rlgrad.build import build_agent, build_lr_schedule, build_optimizer, eval_seed, resolve_device
 from rlgrad.checkpoint import CheckpointRotation
 from rlgrad.config import TrainConfig, resolve_stop_return, to_container
 from rlgrad.errors import RunInterrupted, TrainingFailed
@@ -328,7 +328,7 @@ def build_trainer(config: TrainConfig, run_dir: Path, world: World | None = None
     torch.set_num_threads(config.torch_threads)
     agent = build_agent(config, world.rank, resolve_device(config.device))
     learner = Learner(agent, build_optimizer(config.algo, agent.policy.parameters()), config.algo.max_grad_norm,
-                      world, world.rank)
+                      world, world.rank, lr_at=build_lr_schedule(config))
     return Trainer(config, run_dir, learner, world, on_summary)
 
 

@@ -1,7 +1,7 @@
 """The processes of a run, as the learner and the trainer see them: a *world* of ``size`` ranks.
 
 Two operations cross processes: :meth:`exchange` (once per update: average the gradients, total
-the env steps, gather the finished episodes, agree on a stop) and :meth:`broadcast_flag` (rank
+the env steps, gather the finished episodes, agree on a stop, add up normalization moments) and :meth:`broadcast_flag` (rank
 0's decision after an evaluation). :class:`LocalWorld` is one process; the torch.distributed
 world of parallel runs (``rlgrad.parallel.world.TorchWorld``) packs an exchange into one
 collective.
@@ -21,10 +21,11 @@ class World(Protocol):
     size: int
     is_main: bool
 
-    def exchange(self, params: list[torch.Tensor], local: UpdateStats) -> UpdateStats:
+    def exchange(self, params: list[torch.Tensor], local: UpdateStats,
+                 summed: torch.Tensor | None = None) -> tuple[UpdateStats, torch.Tensor | None]:
         """Average ``params``' gradients in place; return ``local`` with the world's total steps,
         every rank's episodes and ``stop`` true if any rank asked to stop (the loss terms stay
-        this rank's)."""
+        this rank's), and ``summed`` (float64) summed over the ranks (normalization moments)."""
 
     def broadcast_flag(self, flag: bool) -> bool:
         """Rank 0's ``flag``, on every rank."""
@@ -35,8 +36,9 @@ class LocalWorld:
     size = 1
     is_main = True
 
-    def exchange(self, params: list[torch.Tensor], local: UpdateStats) -> UpdateStats:
-        return local
+    def exchange(self, params: list[torch.Tensor], local: UpdateStats,
+                 summed: torch.Tensor | None = None) -> tuple[UpdateStats, torch.Tensor | None]:
+        return local, summed
 
     def broadcast_flag(self, flag: bool) -> bool:
         return flag

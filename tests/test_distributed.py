@@ -115,6 +115,9 @@ class FixedBatch:
     def losses(self, batch: Rollout):
         return self.algorithm.losses(batch)
 
+    def statistics(self, batch: Rollout):
+        return self.algorithm.statistics(batch)
+
 
 def one_update(config, batch: Rollout, world) -> tuple[torch.Tensor, torch.Tensor]:
     """The real Learner.update on a given batch; returns (the gradient it applied, the new weights)."""
@@ -144,6 +147,7 @@ def _gloo_worker(rank, nprocs, link, port, train_config, run_dir, update_configs
         learner.close()
     out["replica"] = {
         "initial": initial, "final": digest(flat_params(agent.policy)),
+        "buffers": digest(torch.cat([b.flatten().double() for b in agent.policy.buffers()])),
         "optimizer": digest(torch.cat([v.flatten().float() for entry in learner.optimizer.state for v in entry.values()])),
         "first_obs": first_obs, "updates": summary["updates"], "env_steps": summary["env_steps"],
     }
@@ -158,10 +162,11 @@ def _gloo_worker(rank, nprocs, link, port, train_config, run_dir, update_configs
     local = UpdateStats(steps=7 + rank, updates=1, returns=[float(100 * rank + i) + 0.25 for i in range(episodes)],
                         lengths=[10 * rank + i for i in range(episodes)], workers=[rank] * episodes,
                         terms={"loss": float(rank)}, stop=rank == 1)
-    exchanged = world.exchange(params, local)
-    quiet = world.exchange(params, UpdateStats(steps=5, updates=1))
+    exchanged, summed = world.exchange(params, local, torch.tensor([rank + 1.0, 10.0 * rank], dtype=torch.float64))
+    quiet, nothing = world.exchange(params, UpdateStats(steps=5, updates=1))
     out["ops"] = {
         "exchanged": exchanged.to_dict(), "grad": params[0].grad.tolist(), "quiet": quiet.to_dict(),
+        "summed": summed.tolist(), "nothing": nothing,
         "broadcast": (world.broadcast_flag(rank == 1), world.broadcast_flag(rank == 0)),
     }
     link.send(out)
@@ -171,7 +176,9 @@ def _gloo_worker(rank, nprocs, link, port, train_config, run_dir, update_configs
 def gloo_pair(tmp_path_factory):
     """Two gloo workers (one spawn for three tests): {"run_dir", 0: results, 1: results}."""
     run_dir = tmp_path_factory.mktemp("replicas")
-    train_config = load_config(compose_config(*DA2C, "total_steps=1000", "env.num_envs=4"))
+    # Normalization statistics too: every replica adds every rank's moments, so they stay identical.
+    train_config = load_config(compose_config(*DA2C, "total_steps=1000", "env.num_envs=4", "model.normalize_obs=true",
+                                              "algo.normalize_reward=true"))
     configs = {name: update_config(name) for name in OPTIMIZERS}
     holder = store()
     results = run_group(_gloo_worker, holder.port, train_config, str(run_dir), configs, make_rollout())
@@ -186,6 +193,7 @@ def test_sync_replicas_stay_identical(gloo_pair):
     assert (a["first_obs"] != b["first_obs"]).any()  # env seeds offset by rank: different data
     assert a["final"] == b["final"] != a["initial"]  # bit-identical after training
     assert a["optimizer"] == b["optimizer"]
+    assert a["buffers"] == b["buffers"]  # the normalization statistics too
     run_dir = gloo_pair["run_dir"]
     assert (run_dir / "summary.json").exists() and (run_dir / "metrics.csv").exists()  # rank 0 wrote the run
 
@@ -214,6 +222,7 @@ def test_one_exchange_carries_gradients_steps_episodes_and_the_stop_flag(gloo_pa
         ops = gloo_pair[rank]["ops"]
         exchanged = ops["exchanged"]
         assert ops["grad"] == [1.5, 1.5, 1.5]  # the mean of 1 and 2
+        assert ops["summed"] == [3.0, 10.0] and ops["nothing"] is None  # normalization moments: summed
         assert exchanged["steps"] == 15 and exchanged["updates"] == 1
         assert exchanged["returns"] == expected_returns and exchanged["lengths"] == expected_lengths  # rank order
         assert exchanged["workers"] == [0] * 3 + [1] * 45

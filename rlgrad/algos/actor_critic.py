@@ -19,9 +19,41 @@ class ActorCritic:
         self.cfg = cfg
         self.policy = policy
         self.collector = collector
+        # algo.normalize_reward: each env's discounted return so far (carried across rollouts).
+        self.return_carry = torch.zeros(collector.num_envs) if collector is not None else None
 
     def collect(self) -> Rollout:
         return self.collector.collect(self.cfg.n_steps)
+
+    def learning_rewards(self, batch: Rollout) -> torch.Tensor:
+        """The rewards the critic learns: scaled by ``algo.reward_scale`` and, with
+        ``algo.normalize_reward``, divided by the return's running std (logged returns stay raw)."""
+        rewards = batch.rewards
+        if self.policy.return_norm is not None:
+            rewards = self.policy.return_norm.scale(rewards)
+        return rewards * self.cfg.reward_scale
+
+    def statistics(self, batch: Rollout) -> dict[str, torch.Tensor]:
+        """The data this batch adds to the policy's normalization statistics (after the update)."""
+        out = {}
+        if self.policy.obs_norm is not None:
+            out["obs_norm"] = batch.new_observations()
+        if self.policy.return_norm is not None:
+            running, self.return_carry = returns.running_discounted_returns(
+                batch.rewards, batch.done, batch.valid, self.return_carry.to(batch.rewards), self.cfg.gamma)
+            out["return_norm"] = running[batch.valid]
+        return out
+
+    def state_dict(self) -> dict:
+        return {"return_carry": None if self.return_carry is None else self.return_carry.clone()}
+
+    def load_state_dict(self, state: dict, env_restored: bool) -> None:
+        """The carried returns belong to the episodes in progress: kept only if those go on."""
+        carry = (state or {}).get("return_carry")
+        if env_restored and carry is not None:
+            self.return_carry = carry.clone()
+        elif self.return_carry is not None:
+            self.return_carry.zero_()
 
     def losses(self, batch: Rollout) -> dict[str, torch.Tensor]:
         T, N = batch.rewards.shape
@@ -33,7 +65,7 @@ class ActorCritic:
             last_values = self.policy.predict_values(batch.obs[T])
         next_values = torch.cat([values[1:].detach(), last_values.unsqueeze(0)])
         advantages, targets = returns.gae(
-            batch.rewards * self.cfg.reward_scale, values.detach(), next_values, batch.terminated, batch.done,
+            self.learning_rewards(batch), values.detach(), next_values, batch.terminated, batch.done,
             self.cfg.gamma, self.cfg.gae_lambda,
         )
         if self.cfg.normalize_advantages:

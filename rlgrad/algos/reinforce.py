@@ -24,6 +24,16 @@ class Reinforce:
         g = torch.cat([fn(r, self.cfg.gamma) for r in batch.rewards])
         return returns.standardize(g) if self.cfg.normalize_returns else g
 
+    def statistics(self, batch: EpisodeBatch) -> dict[str, torch.Tensor]:
+        """The data this batch adds to the policy's normalization statistics (after the update)."""
+        return {"obs_norm": batch.new_observations()} if self.policy.obs_norm is not None else {}
+
+    def state_dict(self) -> dict:
+        return {}
+
+    def load_state_dict(self, state: dict, env_restored: bool) -> None:
+        """Nothing carries over between REINFORCE's updates: each holds whole episodes."""
+
     def losses(self, batch: EpisodeBatch) -> dict[str, torch.Tensor]:
         dist, _ = self.policy(torch.cat(batch.obs))
         log_probs = dist.log_prob(torch.cat(batch.actions))

@@ -31,6 +31,7 @@ from rlgrad.artifacts import load_trained_policy
 from rlgrad.commands import CommandSpec, Key, parse_key_values
 from rlgrad.distributions import CategoricalHead
 from rlgrad.errors import UserError
+from rlgrad.normalization import EPS
 
 FORMATS = {"torchscript": ".pt", "onnx": ".onnx"}
 SPEC = CommandSpec(
@@ -49,39 +50,61 @@ CHECK_BATCH = 64
 ATOL = 1e-5
 
 
+class ObservationNormalization(nn.Module):
+    """The policy's frozen ``model.normalize_obs`` statistics as constants (identity without them):
+    an exported policy takes raw observations, as the env gives them."""
+
+    def __init__(self, policy):
+        super().__init__()
+        norm = policy.obs_norm
+        size = policy.trunk[0].in_features
+        mean = norm.mean.detach().clone() if norm is not None else torch.zeros(size)
+        inv_std = torch.rsqrt(norm.var.detach() + EPS) if norm is not None else torch.ones(size)
+        self.clip = float(norm.clip) if norm is not None else float("inf")
+        self.register_buffer("mean", mean.float())
+        self.register_buffer("inv_std", inv_std.float())
+
+    def forward(self, obs: Tensor) -> Tensor:
+        return torch.clamp((obs - self.mean) * self.inv_std, -self.clip, self.clip)
+
+
 class DiscretePolicy(nn.Module):
     """obs -> (argmax action, softmax probabilities); plain modules, so TorchScript and ONNX take it."""
 
-    def __init__(self, trunk: nn.Module, logits: nn.Linear):
+    def __init__(self, normalize: nn.Module, trunk: nn.Module, logits: nn.Linear):
         super().__init__()
+        self.normalize = normalize
         self.trunk = trunk
         self.logits = logits
 
     def forward(self, obs: Tensor) -> tuple[Tensor, Tensor]:
-        logits = self.logits(self.trunk(obs))
+        logits = self.logits(self.trunk(self.normalize(obs)))
         return torch.argmax(logits, dim=-1), torch.softmax(logits, dim=-1)
 
 
 class ContinuousPolicy(nn.Module):
     """obs -> (Gaussian mean clipped to the action bounds,)."""
 
-    def __init__(self, trunk: nn.Module, mean: nn.Linear, low: np.ndarray, high: np.ndarray):
+    def __init__(self, normalize: nn.Module, trunk: nn.Module, mean: nn.Linear, low: np.ndarray, high: np.ndarray):
         super().__init__()
+        self.normalize = normalize
         self.trunk = trunk
         self.mean = mean
         self.register_buffer("low", torch.as_tensor(low, dtype=torch.float32))
         self.register_buffer("high", torch.as_tensor(high, dtype=torch.float32))
 
     def forward(self, obs: Tensor) -> tuple[Tensor]:
-        return (torch.clamp(self.mean(self.trunk(obs)), self.low, self.high),)
+        return (torch.clamp(self.mean(self.trunk(self.normalize(obs))), self.low, self.high),)
 
 
 def exportable(policy, action_space: gym.Space) -> nn.Module:
-    """The inference part of a :class:`~rlgrad.policies.PolicyNetwork` (no critic), as an nn.Module."""
+    """The inference part of a :class:`~rlgrad.policies.PolicyNetwork` (no critic, observation
+    normalization folded in), as an nn.Module."""
+    normalize = ObservationNormalization(policy)
     if isinstance(policy.actor, CategoricalHead):
-        module = DiscretePolicy(policy.trunk, policy.actor.logits)
+        module = DiscretePolicy(normalize, policy.trunk, policy.actor.logits)
     else:
-        module = ContinuousPolicy(policy.trunk, policy.actor.mean, action_space.low, action_space.high)
+        module = ContinuousPolicy(normalize, policy.trunk, policy.actor.mean, action_space.low, action_space.high)
     # An inference module: its outputs carry no autograd graph (no grad_fn) for users to drop.
     return module.eval().requires_grad_(False)
 

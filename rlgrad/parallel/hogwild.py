@@ -27,7 +27,14 @@ import torch
 import torch.multiprocessing as mp
 
 from rlgrad import checkpoint
-from rlgrad.build import build_agent, build_optimizer, build_policy, resolve_device, seed_everything
+from rlgrad.build import (
+    build_agent,
+    build_lr_schedule,
+    build_optimizer,
+    build_policy,
+    resolve_device,
+    seed_everything,
+)
 from rlgrad.config import TrainConfig
 from rlgrad.envs import env_spaces
 from rlgrad.errors import ConfigError, RunInterrupted, WorkerFailed
@@ -52,7 +59,9 @@ def _worker(rank: int, nprocs: int, link: WorkerLink, config: TrainConfig, polic
     agent = build_agent(config, rank, torch.device("cpu"), policy=policy)
     try:
         optimizer = build_optimizer(config.algo, policy.parameters(), state=optimizer_state)
-        learner = Learner(agent, optimizer, config.algo.max_grad_norm, rank=rank)
+        # The normalization statistics are shared too: one worker at a time adds to them.
+        learner = Learner(agent, optimizer, config.algo.max_grad_norm, rank=rank, lr_at=build_lr_schedule(config),
+                          stats_lock=global_steps.get_lock())
         link.send(READY)
         report, last = UpdateStats(), time.monotonic()
         while not stop_event.is_set() and not stopping and global_steps.value < config.total_steps:
@@ -82,7 +91,7 @@ class HogwildLearner:
         observation_space, action_space = env_spaces(config.env)
         self.spaces = {"observation": str(observation_space), "action": str(action_space)}
         seed_everything(config.seed)
-        self.policy = build_policy(config.model, observation_space, action_space)
+        self.policy = build_policy(config.model, observation_space, action_space, config.algo)
         self.policy.share_memory()
         self.optimizer = build_optimizer(config.algo, self.policy.parameters())
         ctx = mp.get_context("spawn")

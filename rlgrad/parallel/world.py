@@ -4,11 +4,12 @@ Every replica runs the same graph, so the same parameters have gradients on ever
 flat layouts agree. An update's exchange packs everything the ranks share into ONE float64
 vector and one ``all_reduce`` (sum)::
 
-    [ gradients (P values) | rank 0's block | rank 1's block | ... ]
+    [ gradients (P values) | moments (M values) | rank 0's block | rank 1's block | ... ]
     block = [steps, episodes, stop, returns[:C], lengths[:C]]   (zeros in the other ranks' blocks)
 
-so the sum gives every rank the summed gradients (then divided by the world size), every rank's
-steps and finished episodes, and whether any rank asked to stop. float64 holds every float32
+so the sum gives every rank the summed gradients (then divided by the world size), the summed
+moments of the normalization statistics, every rank's steps and finished episodes, and whether
+any rank asked to stop. float64 holds every float32
 gradient, step count and episode return exactly. A second, rarer collective carries the episodes
 past the first ``C = EPISODES_PER_EXCHANGE`` of any rank (every rank learns from the first round
 that it is needed). A failed collective raises :class:`~rlgrad.errors.PeerLost`.
@@ -54,10 +55,13 @@ class TorchWorld:
             raise PeerLost(f"{what} failed on worker {self.rank}: another worker stopped or is unreachable "
                            f"({first[:200]})") from exc
 
-    def exchange(self, params: list[torch.Tensor], local: UpdateStats) -> UpdateStats:
+    def exchange(self, params: list[torch.Tensor], local: UpdateStats,
+                 summed: torch.Tensor | None = None) -> tuple[UpdateStats, torch.Tensor | None]:
         grads = [p.grad for p in params if p.grad is not None]
         sizes = [g.numel() for g in grads]
-        total = sum(sizes)
+        n_grads = sum(sizes)
+        n_moments = 0 if summed is None else summed.numel()
+        total = n_grads + n_moments
         cap = EPISODES_PER_EXCHANGE
         width = HEADER + 2 * cap
         count = len(local.returns)
@@ -69,12 +73,14 @@ class TorchWorld:
             block[HEADER + cap:HEADER + cap + first] = torch.tensor(local.lengths[:first], dtype=torch.float64)
         buffer = torch.zeros(total + self.size * width, dtype=torch.float64, device=self.device)
         if grads:
-            buffer[:total] = torch.cat([g.reshape(-1) for g in grads])
+            buffer[:n_grads] = torch.cat([g.reshape(-1) for g in grads])
+        if n_moments:
+            buffer[n_grads:total] = summed.to(self.device, torch.float64)
         start = total + self.rank * width
         buffer[start:start + width] = block.to(self.device)
         self._collective("update all_reduce", dist.all_reduce, buffer)
         if grads:
-            averaged = (buffer[:total] / self.size).to(grads[0].dtype)
+            averaged = (buffer[:n_grads] / self.size).to(grads[0].dtype)
             for g, part in zip(grads, torch.split(averaged, sizes), strict=True):
                 g.copy_(part.view_as(g))
         blocks = buffer[total:].view(self.size, width).cpu()
@@ -83,12 +89,13 @@ class TorchWorld:
         lengths = [blocks[r, HEADER + cap:HEADER + cap + min(n, cap)].tolist() for r, n in enumerate(counts)]
         if max(counts) > cap:
             self._exchange_overflow(local, counts, returns, lengths)
-        return UpdateStats(
+        stats = UpdateStats(
             steps=int(blocks[:, 0].sum()), updates=local.updates,
             returns=[x for r in returns for x in r], lengths=[int(x) for r in lengths for x in r],
             workers=[rank for rank, n in enumerate(counts) for _ in range(n)],
             terms=dict(local.terms), stop=bool(blocks[:, 2].sum() > 0),
         )
+        return stats, (buffer[n_grads:total].cpu() if n_moments else None)
 
     def _exchange_overflow(self, local: UpdateStats, counts: list[int], returns: list, lengths: list) -> None:
         cap, longest = EPISODES_PER_EXCHANGE, max(counts) - EPISODES_PER_EXCHANGE

@@ -26,6 +26,7 @@ TAGS = {
     "episode_length": "charts/episodic_length",
     "sps": "charts/sps",
     "episode": "charts/episodes",
+    "lr": "charts/learning_rate",
 }
 NOT_LOGGED_AS_TAGS = ("step", "wall_seconds", "update")
 WALL_COLUMNS = ("sps", "wall_seconds")  # the only metrics.csv columns that differ between identical runs

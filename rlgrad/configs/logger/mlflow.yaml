@@ -1,0 +1,2 @@
+# An MLflow run (pip install 'rlgrad[mlflow]'): mlflow.tracking_uri, mlflow.experiment.
+mlflow: true

@@ -1,0 +1,102 @@
+"""Normalization statistics inside the policy: the running moments, saved and resumed with the
+weights, frozen in evaluation, folded into exported policies; learning-rate schedules."""
+
+import shutil
+
+import numpy as np
+import pytest
+import torch
+
+from conftest import SMOKE, compose_config, learning_rows, run_cli, summary_of
+from rlgrad import checkpoint
+from rlgrad.artifacts import load_trained_policy
+from rlgrad.commands.export import export_run, random_observations, run_exported
+from rlgrad.config import load_config
+from rlgrad.normalization import RunningNorm, merge, moments
+from rlgrad.optim import lr_schedule
+from rlgrad.train import train
+from rlgrad.trainer import build_trainer
+
+NORMALIZED = ("model.normalize_obs=true", "algo.normalize_reward=true", "algo.reward_scale=1.0")
+
+
+def test_running_moments_equal_numpy_over_any_split():
+    rng = np.random.default_rng(0)
+    data = rng.normal(3.0, 2.0, size=(500, 4))
+    norm = RunningNorm(4, clip=10.0)
+    for chunk in np.array_split(data, [7, 100, 101, 350]):  # uneven batches, one of a single row
+        norm.add(moments(torch.as_tensor(chunk)))
+    assert float(norm.count) == 500
+    np.testing.assert_allclose(norm.mean.numpy(), data.mean(0), rtol=1e-5)
+    np.testing.assert_allclose(norm.var.numpy(), data.var(0), rtol=1e-4)
+    # Two ranks' moments summed are one batch of both: what a sync run's replicas each add.
+    a, b = torch.as_tensor(data[:200]), torch.as_tensor(data[200:])
+    _, mean, var = merge(0.0, torch.zeros(4), torch.ones(4), moments(a) + moments(b))
+    np.testing.assert_allclose(mean.numpy(), data.mean(0), rtol=1e-9)
+    np.testing.assert_allclose(var.numpy(), data.var(0), rtol=1e-9)
+
+
+def test_normalize_standardizes_and_clips_and_scale_keeps_the_sign():
+    norm = RunningNorm(1, clip=2.0)
+    norm.add(moments(torch.tensor([[1.0], [3.0]])))  # mean 2, var 1
+    assert norm.normalize(torch.tensor([[3.0], [100.0]])).squeeze(1).tolist() == pytest.approx([1.0, 2.0])
+    assert norm.scale(torch.tensor([[-1.5]])).item() == pytest.approx(-1.5)  # divided by std 1, not centred
+
+
+def test_learning_rate_schedule():
+    linear = lr_schedule("linear", 8e-4, 1000)
+    assert [linear(s) for s in (0, 500, 1000, 1200)] == pytest.approx([8e-4, 4e-4, 0.0, 0.0])
+    assert lr_schedule("constant", 8e-4, 1000)(999) == 8e-4
+
+
+def test_the_statistics_learn_in_training_and_stay_frozen_in_evaluation(tmp_path):
+    config = load_config(compose_config("env=acrobot", "env.vectorization=sync", *SMOKE, *NORMALIZED,
+                                        "total_steps=300", "eval.episodes=2"))
+    trainer = build_trainer(config, tmp_path)
+    policy = trainer.learner.policy
+    try:
+        trainer.run()
+        assert float(policy.obs_norm.count) >= 300 and float(policy.return_norm.count) >= 300
+        before = {k: v.clone() for k, v in policy.state_dict().items()}
+        trainer.evaluate()
+        after = policy.state_dict()
+        assert all(torch.equal(before[k], after[k]) for k in before)  # weights and buffers alike
+    finally:
+        trainer.learner.close()
+    # They are buffers of the policy: every checkpoint carries them.
+    saved = checkpoint.load(tmp_path / "checkpoints" / "last.pt")["model"]
+    assert {"obs_norm.mean", "obs_norm.var", "obs_norm.count", "return_norm.var"} <= set(saved)
+
+
+@pytest.mark.parametrize("fmt", ["torchscript", "onnx"])
+def test_an_exported_policy_takes_raw_observations(tmp_path, fmt):
+    run = tmp_path / "run"
+    train(compose_config("env=acrobot", "env.vectorization=sync", *SMOKE, *NORMALIZED, "total_steps=600"), run)
+    trained = load_trained_policy(run, "last")
+    norm = trained.policy.obs_norm
+    assert float(norm.count) > 0 and not torch.allclose(norm.var, torch.ones_like(norm.var))  # non-trivial
+    path = export_run(run, format=fmt, checkpoint="last", out=tmp_path / ("policy.pt" if fmt == "torchscript" else "p.onnx"))
+    obs = random_observations(trained.observation_space, 200, seed=5)  # raw, as the env gives them
+    exported = run_exported(path, fmt, obs)
+    with torch.inference_mode():
+        dist, _ = trained.policy(obs)
+    assert np.array_equal(exported[0], dist.mode().numpy())  # the same actions as the checkpoint
+    np.testing.assert_allclose(exported[1], dist.probs.numpy(), atol=1e-5)
+
+
+def test_a_resumed_run_with_normalization_is_bit_identical(tmp_path):
+    overrides = (*SMOKE, *NORMALIZED, "algo.lr_schedule=linear", "total_steps=3000", "checkpoint.every_steps=1000",
+                 "checkpoint.keep=5", "seed=2")
+    full = tmp_path / "full"
+    train(compose_config(*overrides), full)
+    periodic = sorted((full / "checkpoints").glob("step_*.pt"), key=lambda p: int(p.stem[5:]))
+    stopped = tmp_path / "stopped"
+    shutil.copytree(full, stopped)
+    shutil.copy(periodic[0], stopped / "checkpoints" / "last.pt")
+    result = run_cli("train", f"resume={stopped}")
+    assert result.returncode == 0, result.stderr
+    assert learning_rows(stopped / "metrics.csv") == learning_rows(full / "metrics.csv")  # lr column included
+    assert learning_rows(stopped / "eval.csv") == learning_rows(full / "eval.csv")
+    assert summary_of(stopped)["env_steps"] == summary_of(full)["env_steps"]
+    ends = [checkpoint.load(run / "checkpoints" / "last.pt")["model"] for run in (stopped, full)]
+    assert all(torch.equal(ends[0][k], ends[1][k]) for k in ends[1])  # weights and statistics

@@ -42,6 +42,9 @@ class EnvConfig:
     # reward_threshold, or rlgrad's own for ids whose spec has none (SOLVED_RETURNS).
     solved: float | None = None
     kwargs: dict[str, Any] = field(default_factory=dict)  # passed to gymnasium.make
+    # gymnasium wrappers applied to each env copy, in order: names (FlattenObservation) or
+    # {name: {kwarg: value}} (ClipReward: {min_reward: -1, max_reward: 1}); rlgrad eval applies them too
+    wrappers: list[Any] = field(default_factory=list)
 
 
 @dataclass
@@ -325,8 +328,35 @@ def validate(cfg: DictConfig) -> TrainConfig:
         raise ConfigError(f"bad config: {_one_line(exc)}") from None
     _apply_da2c_aliases(config)
     _resolve_env_identity(config.env)
+    env_wrappers(config.env)
     check_values(config)
     return config
+
+
+def env_wrappers(env: EnvConfig) -> list[tuple[type, dict]]:
+    """``env.wrappers`` as (gymnasium wrapper class, kwargs), checked: an unknown name or a
+    malformed entry is a one-line ConfigError with the closest names."""
+    if not env.wrappers:
+        return []
+    import gymnasium.wrappers
+
+    known = [name for name in gymnasium.wrappers.__all__ if name[0].isupper()]
+    out = []
+    for entry in env.wrappers:
+        if isinstance(entry, str):
+            name, kwargs = entry, {}
+        elif isinstance(entry, dict) and len(entry) == 1 and isinstance(next(iter(entry.values())) or {}, dict):
+            name, kwargs = next(iter(entry.items()))
+            kwargs = dict(kwargs or {})
+        else:
+            raise ConfigError(f"env.wrappers entry {entry!r} is invalid: give a wrapper name (FlattenObservation) "
+                              "or {Name: {kwarg: value}}, for example 'env.wrappers=[{ClipReward:{max_reward:1}}]'")
+        if name not in known:
+            close = difflib.get_close_matches(str(name), known, n=3, cutoff=0.5)
+            hint = f"did you mean {', '.join(close)}?" if close else f"choose from gymnasium.wrappers: {', '.join(known)}"
+            raise ConfigError(f"unknown env.wrappers entry '{name}': {hint}")
+        out.append((getattr(gymnasium.wrappers, name), kwargs))
+    return out
 
 
 def _resolve_env_identity(env: EnvConfig) -> None:

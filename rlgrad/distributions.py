@@ -99,7 +99,10 @@ def check_observation_space(space: gym.Space) -> int:
     """Flat Box observations only; returns the observation size."""
     if isinstance(space, gym.spaces.Box) and len(space.shape) == 1:
         return int(space.shape[0])
-    raise ConfigError(
-        f"unsupported observation space {space}: rlgrad handles flat 1-D Box observations; "
-        "flatten it with a wrapper or pick another env (env.id=...)"
-    )
+    if isinstance(space, gym.spaces.Box):
+        shown = f"Box(shape={space.shape}, {space.dtype})"  # its bounds would fill the screen
+        hint = "flatten it with 'env.wrappers=[FlattenObservation]' (after a FrameStackObservation, say)"
+    else:  # Discrete, Dict, Tuple, MultiDiscrete...: FlattenObservation one-hot encodes / concatenates them
+        shown = " ".join(str(space).split())
+        hint = "train on it with 'env.wrappers=[FlattenObservation]' (a one-hot / concatenated Box)"
+    raise ConfigError(f"unsupported observation space {shown}: rlgrad handles flat 1-D Box observations; {hint}")

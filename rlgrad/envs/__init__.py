@@ -6,7 +6,7 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-from rlgrad.config import EnvConfig, env_spec
+from rlgrad.config import EnvConfig, env_spec, env_wrappers
 from rlgrad.envs import envpool_backend
 from rlgrad.errors import ConfigError
 
@@ -23,6 +23,8 @@ def resolve_vectorization(cfg: EnvConfig) -> str:
     """
     if cfg.vectorization != "auto":
         return cfg.vectorization
+    if cfg.wrappers:  # gymnasium wrappers wrap each env copy: only the per-env backends take them
+        return "sync"
     spec = env_spec(cfg.id)
     if spec.vector_entry_point is not None:
         return "vector"
@@ -45,6 +47,10 @@ def make_vec_env(cfg: EnvConfig, num_envs: int, render_mode: str | None = None) 
     """
     spec = env_spec(cfg.id)
     mode = resolve_vectorization(cfg)
+    wrappers = env_wrappers(cfg)
+    if wrappers and mode in ("vector", "envpool"):
+        raise ConfigError(f"env.wrappers wrap each env copy, which env.vectorization={mode} does not have: "
+                          "use env.vectorization=sync (or auto)")
     if mode == "envpool":
         if render_mode is not None:
             raise ConfigError("env.vectorization=envpool cannot render: use env.vectorization=sync")
@@ -57,8 +63,12 @@ def make_vec_env(cfg: EnvConfig, num_envs: int, render_mode: str | None = None) 
     kwargs = make_kwargs(cfg)
     if render_mode is not None:
         kwargs["render_mode"] = render_mode
+    if wrappers:
+        kwargs["wrappers"] = [_wrapper_maker(cls, options) for cls, options in wrappers]
     try:
         envs = gym.make_vec(cfg.id, num_envs=num_envs, vectorization_mode=_VECTORIZATION_MODES[mode], **kwargs)
+    except WrapperRejected as exc:
+        raise ConfigError(str(exc)) from None
     except TypeError as exc:
         raise ConfigError(f"env '{cfg.id}' rejected its arguments (env.kwargs={kwargs}): {exc}") from None
     except gym.error.DependencyNotInstalled as exc:
@@ -79,13 +89,31 @@ def env_spaces(cfg: EnvConfig) -> tuple[gym.Space, gym.Space]:
         envs.close()
 
 
+class WrapperRejected(ValueError):
+    """A wrapper that refused its kwargs or its env (raised inside gymnasium's make_vec)."""
+
+
+def _wrapper_maker(cls: type, options: dict):
+    def wrap(env: gym.Env) -> gym.Env:
+        try:
+            return cls(env, **options)
+        except (TypeError, ValueError, AssertionError, gym.error.Error) as exc:
+            first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+            raise WrapperRejected(f"env.wrappers: {cls.__name__}({', '.join(f'{k}={v!r}' for k, v in options.items())})"
+                                  f" failed on {env.spec.id if env.spec else env}: {first}") from None
+    return wrap
+
+
 def make_env(cfg: EnvConfig, render_mode: str | None = None) -> gym.Env:
-    """One (non-vector) env, for rendering videos."""
+    """One (non-vector) env with the configured wrappers, for rendering videos."""
     env_spec(cfg.id)
     kwargs = make_kwargs(cfg)
     if render_mode is not None:
         kwargs["render_mode"] = render_mode
-    return gym.make(cfg.id, **kwargs)
+    env = gym.make(cfg.id, **kwargs)
+    for cls, options in env_wrappers(cfg):
+        env = _wrapper_maker(cls, options)(env)
+    return env
 
 
 class EnvActions:

@@ -73,10 +73,14 @@ def can_step(cfg: EnvConfig, spec: gym.envs.registration.EnvSpec) -> bool:
     if not installed():
         return False
     try:
-        pool_options(cfg)
-    except ConfigError:  # an id envpool lacks, or env.kwargs only gymnasium takes
+        task_id, options, gym_kwargs = pool_options(cfg)
+        import envpool
+
+        observation_space, _ = _spaces(cfg, gym_kwargs, envpool.make_spec(task_id, **options))
+    except ConfigError:  # an id envpool lacks, env.kwargs only gymnasium takes, other observation shapes
         return False
-    return True
+    # Only flat Box observations (what rlgrad's policies take): others go to sync, which says what to do.
+    return isinstance(observation_space, gym.spaces.Box) and len(observation_space.shape) == 1
 
 
 def pool_options(cfg: EnvConfig) -> tuple[str, dict, dict]:

@@ -45,21 +45,41 @@ def _decode(value):
     return value
 
 
+# Wrappers whose state is saved (the attributes named), and wrappers that have none. An env
+# wrapped in anything else (NormalizeObservation's statistics, ...) cannot be saved.
+WRAPPER_STATE = {"TimeLimit": ("_elapsed_steps",), "TimeAwareObservation": ("timesteps",),
+                 "FrameStackObservation": ("obs_queue",)}
+STATELESS_WRAPPERS = {"OrderEnforcing", "PassiveEnvChecker", "FlattenObservation", "ClipReward", "ClipAction",
+                      "RescaleAction", "TransformObservation", "TransformReward", "TransformAction",
+                      "DtypeObservation", "ReshapeObservation", "RescaleObservation", "DiscretizeObservation",
+                      "DiscretizeAction"}
+
+
+def _wrappers(env) -> list:
+    chain = []
+    while hasattr(env, "env"):
+        chain.append(env)
+        env = env.env
+    return chain
+
+
 def _supported(env) -> bool:
-    module = type(env).__module__
-    return module.startswith("gymnasium.envs.classic_control") or module.startswith("rlgrad.envs")
+    module = type(env.unwrapped).__module__
+    if not (module.startswith("gymnasium.envs.classic_control") or module.startswith("rlgrad.envs")):
+        return False
+    return all(type(w).__name__ in WRAPPER_STATE or type(w).__name__ in STATELESS_WRAPPERS for w in _wrappers(env))
 
 
 def _single_state(env) -> dict:
     inner = env.unwrapped
     state = {"attrs": {k: _encode(getattr(inner, k)) for k in _ENV_ATTRS if hasattr(inner, k)},
              "np_random": inner.np_random.bit_generator.state}
-    wrapper, elapsed = env, None
-    while hasattr(wrapper, "env"):
-        if hasattr(wrapper, "_elapsed_steps"):
-            elapsed = wrapper._elapsed_steps
-        wrapper = wrapper.env
-    state["elapsed_steps"] = elapsed
+    wrappers = []
+    for wrapper in _wrappers(env):
+        names = WRAPPER_STATE.get(type(wrapper).__name__, ())
+        wrappers.append({name: _encode(list(getattr(wrapper, name)) if name == "obs_queue" else getattr(wrapper, name))
+                         for name in names if hasattr(wrapper, name)})
+    state["wrappers"] = wrappers
     return state
 
 
@@ -68,24 +88,31 @@ def _set_single_state(env, state: dict) -> None:
     for key, value in state["attrs"].items():
         setattr(inner, key, _decode(value))
     inner.np_random.bit_generator.state = state["np_random"]
-    wrapper = env
-    while hasattr(wrapper, "env"):
-        if hasattr(wrapper, "_elapsed_steps"):
-            wrapper._elapsed_steps = state["elapsed_steps"]
+    saved = state.get("wrappers")
+    if saved is None:  # a checkpoint from before wrapper states: the time limit's steps only
+        saved = [{"_elapsed_steps": state.get("elapsed_steps")} if hasattr(w, "_elapsed_steps") else {}
+                 for w in _wrappers(env)]
+    for wrapper, attrs in zip(_wrappers(env), saved, strict=True):
+        for name, value in attrs.items():
+            value = _decode(value)
+            if name == "obs_queue":
+                getattr(wrapper, name).clear()
+                getattr(wrapper, name).extend(value)
+            else:
+                setattr(wrapper, name, value)
         if hasattr(wrapper, "_has_reset"):
             wrapper._has_reset = True
-        wrapper = wrapper.env
 
 
 def get_env_state(envs) -> dict | None:
     if isinstance(envs, EnvPoolVectorEnv):  # first: as an rlgrad.envs class it passes _supported
         return None
     if isinstance(envs, SyncVectorEnv):
-        if not all(_supported(e.unwrapped) for e in envs.envs):
+        if not all(_supported(e) for e in envs.envs):
             return None
         return {"kind": "sync", "envs": [_single_state(e) for e in envs.envs],
                 "autoreset": _encode(envs._autoreset_envs)}
-    if _supported(envs.unwrapped) and hasattr(envs.unwrapped, "np_random"):
+    if _supported(envs) and hasattr(envs.unwrapped, "np_random"):
         return {"kind": "vector", "env": _single_state(envs)}
     return None
 

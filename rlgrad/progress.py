@@ -1,48 +1,101 @@
-"""Progress output: a live bar on a terminal, plain log lines (at most one per few seconds) elsewhere."""
+"""Progress output: a live bar on a terminal, plain log lines (at most one per few seconds) elsewhere.
+
+The bar is one line that fits the terminal's width: when it does not, fields are dropped in a fixed
+order (:data:`DROP_ORDER`), and the bar itself shrinks, never a number cut short. It is redrawn at
+most ten times a second, and after every evaluation (so its ``eval`` field is the latest one).
+"""
 
 from __future__ import annotations
 
 import math
+import shutil
 import sys
 import time
+
+# Least useful first: what goes when the terminal is narrow. The step count always stays.
+DROP_ORDER = ("elapsed", "episodes", "sps", "remaining", "return", "eval")
+MIN_BAR = 10
+REDRAW_EVERY = 0.1
+
+
+def _clock(seconds: float) -> str:
+    seconds = int(max(seconds, 0))
+    return f"{seconds // 3600}:{seconds % 3600 // 60:02d}:{seconds % 60:02d}"
+
+
+def progress_fields(step: int, total: int, episodes: int, recent_return: float | None, sps: float,
+                    eval_return: float | None, elapsed: float) -> dict[str, str]:
+    """The bar's fields, by name (see :data:`DROP_ORDER`)."""
+    ret = "-" if recent_return is None or math.isnan(recent_return) else f"{recent_return:.1f}"
+    remaining = (total - step) / sps if sps > 0 and step < total else 0.0
+    fields = {"steps": f"{min(step, total):,}/{total:,}", "episodes": f"ep {episodes:,}",
+              "return": f"return(100) {ret}", "eval": f"eval {eval_return:.1f}" if eval_return is not None else "",
+              "sps": f"{sps:,.0f} steps/s", "elapsed": _clock(elapsed), "remaining": f"ETA {_clock(remaining)}"}
+    return {k: v for k, v in fields.items() if v}
+
+
+def fit_line(fields: dict[str, str], fraction: float, width: int) -> str:
+    """``train [####....] 1,234/5,000  ep 12  ...`` in at most ``width`` columns: fields dropped in
+    :data:`DROP_ORDER`, then the bar narrowed or left out; a field is whole or absent.
+
+    >>> fit_line({"steps": "50/100", "eval": "eval 9.5"}, 0.5, 40)
+    'train [#######........] 50/100  eval 9.5'
+    >>> fit_line({"steps": "50/100", "eval": "eval 9.5"}, 0.5, 20)
+    'train 50/100'
+    """
+    shown = dict(fields)
+    order = [name for name in DROP_ORDER if name in shown]
+    while True:
+        text = "  ".join(shown.values())
+        room = width - len("train ") - len(text) - 3  # "[" "]" and a space
+        if room >= MIN_BAR or not order:
+            break
+        shown.pop(order.pop(0))
+    if room >= MIN_BAR:
+        filled = int(room * min(max(fraction, 0.0), 1.0))
+        return f"train [{'#' * filled}{'.' * (room - filled)}] {text}"
+    return f"train {text}"
 
 
 class Progress:
     """A live bar on a terminal; plain log lines (at most one per ``every_seconds``) elsewhere."""
 
-    def __init__(self, total_steps: int, mode: str = "auto", start_step: int = 0, every_seconds: float = 5.0):
+    def __init__(self, total_steps: int, mode: str = "auto", start_step: int = 0, every_seconds: float = 5.0,
+                 stream=None):
+        self.stream = stream or sys.stdout
         if mode == "auto":
-            mode = "bar" if sys.stdout.isatty() else "log"
+            mode = "bar" if self.stream.isatty() else "log"
         self.mode = mode
         self.total = total_steps
         self.every_seconds = every_seconds
+        self.started = time.monotonic()
+        self.last_draw = 0.0
         self.last_line = 0.0
-        self.bar = None
-        if mode == "bar":
-            from rich.progress import BarColumn, MofNCompleteColumn, TextColumn, TimeElapsedColumn, TimeRemainingColumn
-            from rich.progress import Progress as RichProgress
+        self.drawn = False
 
-            self.bar = RichProgress(
-                TextColumn("[bold]train"), BarColumn(), MofNCompleteColumn(), TextColumn("{task.fields[info]}"),
-                TimeElapsedColumn(), TimeRemainingColumn(), transient=False,
-            )
-            self.task = self.bar.add_task("train", total=total_steps, completed=start_step, info="")
-            self.bar.start()
-
-    def update(self, step: int, episodes: int, recent_return: float, sps: float, eval_return: float | None) -> None:
-        ret = "-" if recent_return is None or math.isnan(recent_return) else f"{recent_return:.1f}"
-        info = f"ep {episodes}  return(100) {ret}  {sps:,.0f} steps/s"
-        if eval_return is not None:
-            info += f"  eval {eval_return:.1f}"
-        if self.bar is not None:
-            self.bar.update(self.task, completed=min(step, self.total), info=info)
-        elif self.mode == "log":
-            now = time.monotonic()
-            if now - self.last_line >= self.every_seconds:
-                self.last_line = now
-                print(f"step {step}/{self.total}  {info}", flush=True)
+    def update(self, step: int, episodes: int, recent_return: float, sps: float, eval_return: float | None,
+               force: bool = False) -> None:
+        """Show the run's state; ``force``: now (after an evaluation), not at the next redraw."""
+        now = time.monotonic()
+        if self.mode == "bar":
+            if not force and now - self.last_draw < REDRAW_EVERY:
+                return
+            self.last_draw = now
+            fields = progress_fields(step, self.total, episodes, recent_return, sps, eval_return, now - self.started)
+            width = max(shutil.get_terminal_size((80, 24)).columns - 1, 20)  # the last column would wrap
+            line = fit_line(fields, step / self.total if self.total else 1.0, width)
+            self.stream.write("\r" + line.ljust(width))
+            self.stream.flush()
+            self.drawn = True
+        elif self.mode == "log" and (force or now - self.last_line >= self.every_seconds):
+            self.last_line = now
+            fields = progress_fields(step, self.total, episodes, recent_return, sps, eval_return, now - self.started)
+            fields["steps"] = f"step {step}/{self.total}"
+            print("  ".join(v for k, v in fields.items() if k not in ("elapsed", "remaining")), file=self.stream,
+                  flush=True)
 
     def close(self) -> None:
-        if self.bar is not None:
-            self.bar.stop()
-            self.bar = None
+        if self.drawn:
+            self.stream.write("\n")
+            self.stream.flush()
+            self.drawn = False

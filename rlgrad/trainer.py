@@ -225,9 +225,13 @@ class Trainer:
             self.sinks.log_episodes([
                 {"step": c.env_steps, "episode": first + i, "return": r, "length": n, "worker": w}
                 for i, (r, n, w) in enumerate(zip(stats.returns, stats.lengths, stats.workers, strict=True))])
+        self.show_progress()
+
+    def show_progress(self, force: bool = False) -> None:
         if self.progress is not None:
+            c = self.counters
             recent = float(np.mean(self.recent_returns)) if self.recent_returns else float("nan")
-            self.progress.update(c.env_steps, c.episodes, recent, self.sps(), c.final_eval_return)
+            self.progress.update(c.env_steps, c.episodes, recent, self.sps(), c.final_eval_return, force=force)
 
     def log_row(self) -> None:
         pending = self.pending
@@ -268,6 +272,7 @@ class Trainer:
             solved = self.stop_return is not None and result.mean >= self.stop_return
             if solved and c.solved_at_step is None:
                 c.solved_at_step, c.solved_at_episode, c.solved_at_seconds = c.env_steps, c.episodes, self.wall_seconds()
+            self.show_progress(force=True)  # the bar's eval field: this evaluation, not the one before
         c.evaluations += 1
         return self.world.broadcast_flag(solved)
 

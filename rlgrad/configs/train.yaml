@@ -9,6 +9,9 @@ defaults:
   - algo: a2c           # an algorithm may change the model, env.num_envs and parallel defaults
   - logger: [csv, tensorboard]
   - _self_
+  # What an env needs from an algorithm (tuned/<algo>_<env>.yaml), where it needs anything: after
+  # the algo and env options, before experiments and the command line, which win over it.
+  - optional tuned: ${algo}_${env}
   - experiment: null    # not optional: an unknown experiment=... is an error, never ignored
   - hparams_search: null
 

@@ -1,0 +1,162 @@
+"""rlgrad's default presets against rl-baselines3-zoo's published A2C table (``make bench-zoo``).
+
+For each env: ``rlgrad train env=<preset>`` (the default algorithm, A2C, with the preset's own
+settings), 5 seeds, the zoo's budget, a deterministic 20-episode evaluation every 1/20 of the
+budget and at the end. Per env: the final evaluation return's IQM and mean ± std over seeds with
+a 95 % bootstrap CI of the mean over seeds, the worst seed, the zoo's published figure, and the
+wall time. The two protocols differ and the table says so: the zoo's figure is ONE run, its ± is
+over evaluation episodes; ours are over seeds.
+
+Writes ``benchmarks/results/zoo.md`` (the table), ``zoo.json`` (every run's numbers) and one
+``zoo_<env>.png`` per env (the evaluation return over env steps, mean over seeds with a 95 %
+bootstrap band, every seed as a thin line).
+
+    python benchmarks/zoo.py                          # every env, 5 seeds (about an hour on 2 cores)
+    python benchmarks/zoo.py --envs lunarlander --seeds 3 algo.lr=1e-3   # extra Hydra overrides
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from rlgrad.commands.report import bootstrap_band, bootstrap_ci, common_grid, interpolate_curve, iqm  # noqa: E402
+from rlgrad.config import compose_config  # noqa: E402
+from rlgrad.train import train  # noqa: E402
+
+# rl-baselines3-zoo benchmark.md, A2C (one run each; the ± is over evaluation episodes).
+ZOO = {
+    "cartpole": {"id": "CartPole-v1", "budget": 500_000, "zoo": (500.0, 0.0), "zoo_env": "CartPole-v1"},
+    "acrobot": {"id": "Acrobot-v1", "budget": 500_000, "zoo": (-83.4, 17.2), "zoo_env": "Acrobot-v1"},
+    "lunarlander": {"id": "LunarLander-v3", "budget": 200_000, "zoo": (155.8, 80.4), "zoo_env": "LunarLander-v2"},
+    "mountaincar": {"id": "MountainCar-v0", "budget": 1_000_000, "zoo": (-111.3, 24.1), "zoo_env": "MountainCar-v0"},
+    "pendulum": {"id": "Pendulum-v1", "budget": 1_000_000, "zoo": (-163.0, 103.2), "zoo_env": "Pendulum-v1"},
+}
+SEEDS = 5
+EVALS = 20  # evaluations per run (the curves); the last one, at the budget, is the table's
+EVAL_EPISODES = 20
+
+
+def read_curve(run_dir: Path) -> tuple[list[int], list[float]]:
+    import csv
+
+    with (run_dir / "eval.csv").open(newline="") as f:
+        rows = list(csv.DictReader(f))
+    return [int(float(r["step"])) for r in rows], [float(r["return_mean"]) for r in rows]
+
+
+def run_env(env: str, seeds: list[int], extra: list[str], scratch: Path) -> list[dict]:
+    budget = ZOO[env]["budget"]
+    runs = []
+    for seed in seeds:
+        overrides = [f"env={env}", f"seed={seed}", f"total_steps={budget}", f"eval.every_steps={budget // EVALS}",
+                     f"eval.episodes={EVAL_EPISODES}", "eval.deterministic=true", "stop_return=null",
+                     "checkpoint.every_steps=0", "progress=none", *extra]
+        run_dir = scratch / f"{env}-{seed}"
+        start = time.perf_counter()
+        summary = train(compose_config(*overrides), run_dir)
+        seconds = time.perf_counter() - start
+        steps, returns = read_curve(run_dir)
+        runs.append({"env": env, "seed": seed, "final": summary["final_eval_return"], "best": summary["best_eval_return"],
+                     "seconds": seconds, "sps": summary["train_sps"], "steps": steps, "returns": returns,
+                     "overrides": overrides})
+        print(f"{env} seed {seed}: final {summary['final_eval_return']:.1f} (best {summary['best_eval_return']:.1f}) "
+              f"in {seconds:.0f} s, {summary['train_sps']:,.0f} steps/s", flush=True)
+    return runs
+
+
+def env_row(env: str, runs: list[dict]) -> dict:
+    finals = [r["final"] for r in runs]
+    low, high = bootstrap_ci(finals)
+    zoo_mean, zoo_std = ZOO[env]["zoo"]
+    return {"env": env, "id": ZOO[env]["id"], "budget": ZOO[env]["budget"], "seeds": len(runs),
+            "mean": statistics.mean(finals), "std": statistics.stdev(finals) if len(finals) > 1 else float("nan"),
+            "iqm": iqm(finals), "ci_low": low, "ci_high": high, "worst": min(finals),
+            "worst_seed": min(runs, key=lambda r: r["final"])["seed"], "zoo_mean": zoo_mean, "zoo_std": zoo_std,
+            "zoo_env": ZOO[env]["zoo_env"], "beats_zoo": statistics.mean(finals) >= zoo_mean,
+            "seconds": sum(r["seconds"] for r in runs), "sps": statistics.median(r["sps"] for r in runs)}
+
+
+def plot(env: str, runs: list[dict], path: Path) -> None:
+    from matplotlib.figure import Figure
+
+    curves = [(np.asarray(r["steps"], float), np.asarray(r["returns"], float)) for r in runs]
+    grid = common_grid(curves)
+    samples = np.stack([interpolate_curve(s, v, grid) for s, v in curves])
+    low, high = bootstrap_band(samples)
+    fig = Figure(figsize=(7, 4.2), dpi=110)
+    ax = fig.subplots()
+    for steps, values in curves:
+        ax.plot(steps, values, color="tab:blue", alpha=0.25, linewidth=0.8)
+    ax.fill_between(grid, low, high, color="tab:blue", alpha=0.25, linewidth=0, label="95% bootstrap CI")
+    ax.plot(grid, np.nanmean(samples, axis=0), color="tab:blue", linewidth=2, label=f"rlgrad A2C, mean of {len(runs)} seeds")
+    zoo_mean = ZOO[env]["zoo"][0]
+    ax.axhline(zoo_mean, color="tab:red", linestyle="--", linewidth=1, label=f"zoo A2C ({ZOO[env]['zoo_env']}): {zoo_mean}")
+    ax.set_title(f"{ZOO[env]['id']}: deterministic evaluation, {EVAL_EPISODES} episodes")
+    ax.set_xlabel("env steps")
+    ax.set_ylabel("evaluation return")
+    ax.legend(loc="lower right", fontsize=8)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path)
+
+
+def markdown(rows: list[dict], machine: str) -> str:
+    lines = [
+        "# rlgrad A2C presets vs rl-baselines3-zoo A2C", "",
+        f"`make bench-zoo` ({machine}). rlgrad: `rlgrad train env=<env>` (default algorithm A2C with the env's "
+        f"preset), {rows[0]['seeds'] if rows else SEEDS} seeds, the zoo's budget, final deterministic evaluation over "
+        f"{EVAL_EPISODES} episodes; mean ± sample std and IQM over seeds, 95 % bootstrap CI of the mean over seeds. "
+        "zoo: its benchmark.md, one run, ± over evaluation episodes (another protocol).", "",
+        "| env | budget | rlgrad mean ± std (seeds) | IQM | 95% CI of mean | worst seed | zoo A2C | >= zoo | wall s | steps/s |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        lines.append(f"| {r['id']} | {r['budget']:,} | {r['mean']:.1f} ± {r['std']:.1f} | {r['iqm']:.1f} | "
+                     f"{r['ci_low']:.1f} to {r['ci_high']:.1f} | {r['worst']:.1f} (seed {r['worst_seed']}) | "
+                     f"{r['zoo_mean']} ± {r['zoo_std']} ({r['zoo_env']}) | {'yes' if r['beats_zoo'] else 'no'} | "
+                     f"{r['seconds']:.0f} | {r['sps']:,.0f} |")
+    lines += ["", *(f"![{r['id']}](zoo_{r['env']}.png)" for r in rows), ""]
+    return "\n".join(lines)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--envs", nargs="+", default=list(ZOO), choices=list(ZOO))
+    parser.add_argument("--seeds", type=int, default=SEEDS)
+    parser.add_argument("--first-seed", type=int, default=0)
+    parser.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results")
+    parser.add_argument("overrides", nargs="*", help="extra Hydra overrides for every run")
+    args = parser.parse_args()
+    import os
+    import platform
+
+    machine = f"{os.cpu_count()} CPUs, {platform.machine()}, no GPU used, Python {platform.python_version()}"
+    seeds = list(range(args.first_seed, args.first_seed + args.seeds))
+    args.out.mkdir(parents=True, exist_ok=True)
+    everything, rows = [], []
+    with tempfile.TemporaryDirectory() as scratch:
+        for env in args.envs:
+            runs = run_env(env, seeds, args.overrides, Path(scratch))
+            everything += runs
+            rows.append(env_row(env, runs))
+            plot(env, runs, args.out / f"zoo_{env}.png")
+            print(f"{env}: mean {rows[-1]['mean']:.1f} ± {rows[-1]['std']:.1f}, IQM {rows[-1]['iqm']:.1f}, worst "
+                  f"{rows[-1]['worst']:.1f}; zoo {rows[-1]['zoo_mean']}", flush=True)
+    (args.out / "zoo.json").write_text(json.dumps({"machine": machine, "rows": rows, "runs": everything}, indent=1))
+    (args.out / "zoo.md").write_text(markdown(rows, machine))
+    print(markdown(rows, machine))
+
+
+if __name__ == "__main__":
+    main()

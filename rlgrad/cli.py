@@ -88,6 +88,8 @@ def main(argv: list[str] | None = None) -> None:
     argv = list(sys.argv[1:] if argv is None else argv)
     if not isinstance(sys.stdout, PipeSafeStdout):
         sys.stdout = PipeSafeStdout(sys.stdout)
+    if not sys.stderr.isatty():  # colour codes only for a terminal (Optuna's log lines honour NO_COLOR)
+        os.environ.setdefault("NO_COLOR", "1")
     debug = "--debug" in argv or os.environ.get("HYDRA_FULL_ERROR") == "1"
     os.environ["RLGRAD_DEBUG"] = "1" if debug else "0"
     argv = [a for a in argv if a != "--debug"]

@@ -30,6 +30,35 @@ TRIAL_RUN_PREFIX = "seed_"
 FINISHED = ("completed", "solved")
 
 
+class RunLog:
+    """``train.log``: the run's own account, line by line (start, every metrics row, evaluations,
+    checkpoints, the end), written by rank 0 whether the run came from the CLI or from Python.
+    Its lines go to the file only (the console has the progress output); rlgrad's warnings go
+    there too."""
+
+    def __init__(self, run_dir: str | Path):
+        import logging
+
+        self.handler = logging.FileHandler(Path(run_dir) / TRAIN_LOG, mode="a", encoding="utf-8")
+        self.handler.setFormatter(logging.Formatter("[%(asctime)s][%(levelname)s] - %(message)s"))
+        self.log = logging.getLogger("rlgrad.run")
+        self.log.setLevel(logging.INFO)
+        self.log.propagate = False
+        self.log.addHandler(self.handler)
+        self.warnings = logging.getLogger("rlgrad")
+        if not any(isinstance(h, logging.FileHandler) and h.baseFilename == self.handler.baseFilename
+                   for h in logging.getLogger().handlers):  # Hydra's job log already writes this file
+            self.warnings.addHandler(self.handler)
+
+    def info(self, message: str, *args) -> None:
+        self.log.info(message, *args)
+
+    def close(self) -> None:
+        self.log.removeHandler(self.handler)
+        self.warnings.removeHandler(self.handler)
+        self.handler.close()
+
+
 def is_run_dir(path: str | Path) -> bool:
     return (Path(path) / CONFIG).is_file()
 

@@ -26,6 +26,7 @@ from rlgrad.config import TrainConfig, resolve_stop_return, to_container
 from rlgrad.errors import RunInterrupted, TrainingFailed
 from rlgrad.learner import Learner
 from rlgrad.progress import Progress
+from rlgrad.rundir import RunLog
 from rlgrad.sinks import Sinks, build_sinks
 from rlgrad.stats import UpdateStats
 from rlgrad.world import LocalWorld, World
@@ -124,6 +125,12 @@ class Trainer:
         self.started = time.monotonic()
         self.start_steps = 0
         self.saved_sinks: dict = {}  # the sinks' state in the checkpoint a resumed run starts from
+        self.run_log: RunLog | None = None  # train.log (rank 0)
+
+    def note(self, message: str) -> None:
+        """A line of the run's own log (train.log)."""
+        if self.run_log is not None:
+            self.run_log.info(message)
 
     # ---- state -------------------------------------------------------------------------------
     def payload(self, policy: torch.nn.Module | None = None) -> dict:
@@ -167,6 +174,10 @@ class Trainer:
             self.sinks = build_sinks(cfg, self.run_dir, step if resume_payload is not None else None,
                                      self.saved_sinks)
             self.progress = Progress(cfg.total_steps, cfg.progress, start_step=step)
+            self.run_log = RunLog(self.run_dir)
+            start = f"resumed at step {step:,}" if resume_payload is not None else "started"
+            self.note(f"{start}: {cfg.algo.name} on {cfg.env.id} ({cfg.env.vectorization}, {cfg.env.num_envs} envs "
+                      f"x {self.learner.workers} process(es)), seed {cfg.seed}, until step {cfg.total_steps:,}")
         status, error, failure = "completed", None, None
         with SignalWatch() as signals:
             try:
@@ -183,6 +194,7 @@ class Trainer:
                         break
                     if self.schedule.due("checkpoint", step) and self.is_main:
                         self.checkpoints.save_periodic(step, self.payload())
+                        self.note(f"checkpoint at step {step:,}")
                     if stats.stop:
                         status = "interrupted"
                         break
@@ -246,6 +258,9 @@ class Trainer:
             "wall_seconds": self.wall_seconds(),
         }
         self.sinks.log_row(row)
+        ret = "-" if row["episode_return"] is None else f"{row['episode_return']:.2f}"
+        self.note(f"step {row['step']:,}: episode return {ret} over {len(pending.returns)} episode(s), "
+                  + ", ".join(f"{k} {v:.4g}" for k, v in pending.mean_terms().items()) + f", {row['sps']:,.0f} steps/s")
         self.pending = UpdateStats()
 
     def evaluate(self) -> bool:
@@ -266,7 +281,10 @@ class Trainer:
             c.final_eval_return, c.final_eval_std = result.mean, result.std
             self.evaluated = policy
             self.sinks.log_eval(c.env_steps, result.mean, result.std, len(result.returns))
-            if c.best_eval_return is None or result.mean > c.best_eval_return:
+            best = c.best_eval_return is None or result.mean > c.best_eval_return
+            self.note(f"evaluation at step {c.env_steps:,}: {result.mean:.2f} ± {result.std:.2f} over "
+                      f"{len(result.returns)} episodes" + (" (best so far: checkpoints/best.pt)" if best else ""))
+            if best:
                 c.best_eval_return = result.mean
                 self.checkpoints.save_best(self.payload(policy))
             solved = self.stop_return is not None and result.mean >= self.stop_return
@@ -322,6 +340,11 @@ class Trainer:
         if self.progress is not None:
             self.progress.close()
         rundir.write_summary(self.run_dir, summary)
+        self.note(f"{status} at step {summary['env_steps']:,} after {summary['wall_seconds']:.1f} s"
+                  + (f": {error}" if error else ""))
+        if self.run_log is not None:
+            self.run_log.close()
+            self.run_log = None
         if self.on_summary is not None:
             self.on_summary(summary)
         return summary

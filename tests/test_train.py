@@ -1,6 +1,7 @@
 """Training runs end to end: every algorithm on each kind of env, determinism, the CLI's run directory."""
 
 import json
+import re
 
 import pytest
 import torch
@@ -67,6 +68,9 @@ def test_cli_run_directory(tmp_path):
     assert "step " in result.stdout
 
     assert (run_dir / ".hydra" / "config.yaml").is_file()
+    log = (run_dir / "train.log").read_text()  # the run's own account, not an empty file
+    assert "started: a2c on CartPole-v1" in log and "evaluation at step" in log and "completed at step" in log
+    assert re.search(r"step [\d,]+: episode return [\d.]+ over \d+ episode\(s\), loss", log) and "checkpoint at step" in log
     rows = read_csv(run_dir / "metrics.csv")
     assert {"step", "episode", "episode_return", "episode_length", "policy_loss", "value_loss", "sps",
             "wall_seconds"} <= set(rows[0])

@@ -14,6 +14,7 @@ import shlex
 import sys
 from pathlib import Path
 
+from hydra.experimental.callback import Callback
 from omegaconf import DictConfig
 
 from rlgrad import rundir
@@ -141,6 +142,13 @@ def _resume_args(args: list[str]) -> list[str]:
 
     run_dir = check_run_dir(resume[-1])
     return [*args, f"hydra.run.dir='{run_dir}'", "hydra.output_subdir=null"]
+
+
+class SweepDirectory(Callback):
+    """Says where a sweep's runs are once it has ended (every launcher, every sweeper)."""
+
+    def on_multirun_end(self, config: DictConfig, **kwargs) -> None:
+        print(f"sweep directory: {shown_path(Path(config.hydra.sweep.dir))}", flush=True)
 
 
 def hydra_task(cfg: DictConfig):

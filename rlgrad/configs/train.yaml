@@ -23,6 +23,9 @@ hydra:
     subdir: ${hydra.job.num}
   job:
     chdir: false
+  callbacks:
+    sweep_directory:     # a sweep ends with the line "sweep directory: ..."
+      _target_: rlgrad.commands.train.SweepDirectory
   help:
     app_name: rlgrad train
     header: |

@@ -90,6 +90,8 @@ def main(argv: list[str] | None = None) -> None:
         sys.stdout = PipeSafeStdout(sys.stdout)
     if not sys.stderr.isatty():  # colour codes only for a terminal (Optuna's log lines honour NO_COLOR)
         os.environ.setdefault("NO_COLOR", "1")
+    # optuna 2.10's storage on SQLAlchemy 1.4 (pinned by the sweep extra) warns about 2.0: not the user's to fix.
+    os.environ.setdefault("SQLALCHEMY_SILENCE_UBER_WARNING", "1")
     debug = "--debug" in argv or os.environ.get("HYDRA_FULL_ERROR") == "1"
     os.environ["RLGRAD_DEBUG"] = "1" if debug else "0"
     argv = [a for a in argv if a != "--debug"]

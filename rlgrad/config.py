@@ -187,6 +187,10 @@ class TrainConfig:
     # instead of refusing (the resumed run then differs from an uninterrupted one)
     resume_new_episodes: bool = False
     optimized_metric: str | None = None  # summary field returned to sweepers (Optuna)
+    # Seeds per job: trial_seeds=N runs seeds seed..seed+N-1 (each a run directory seed_<s>/ in the
+    # job's directory) and returns their trial_aggregate (mean | iqm | min) of optimized_metric.
+    trial_seeds: int = 1
+    trial_aggregate: str = "mean"
     progress: str = "auto"  # auto (bar on a terminal, log lines otherwise) | bar | log | none
 
 
@@ -201,6 +205,7 @@ CHOICES = {
     "algo.returns": ("reward_to_go", "book"),
     "parallel.mode": ("none", "sync", "async"),
     "wandb.mode": ("online", "offline", "disabled"),
+    "trial_aggregate": ("mean", "iqm", "min"),
     "device": ("cpu", "cuda", "auto"),
     "progress": ("auto", "bar", "log", "none"),
 }
@@ -500,6 +505,10 @@ def check_values(config: TrainConfig) -> None:
     need(model.obs_clip > 0, "model.obs_clip", model.obs_clip, "> 0")
     need(config.total_steps >= 1, "total_steps", config.total_steps, ">= 1 (a budget in env steps)")
     need(config.seed >= 0, "seed", config.seed, ">= 0")
+    need(config.trial_seeds >= 1, "trial_seeds", config.trial_seeds, ">= 1 (seeds each sweep job runs)")
+    if config.trial_seeds > 1 and config.resume:
+        raise ConfigError(f"resume= continues one run, not a trial of trial_seeds={config.trial_seeds}: "
+                          "resume each of its seed_<s> directories")
     need(config.log_every_steps >= 1, "log_every_steps", config.log_every_steps, ">= 1")
     need(config.torch_threads >= 1, "torch_threads", config.torch_threads, ">= 1")
     need(config.eval.every_steps >= 0, "eval.every_steps", config.eval.every_steps, ">= 0 (0: only at the end)")

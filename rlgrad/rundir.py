@@ -10,6 +10,7 @@ import json
 from pathlib import Path
 
 from rlgrad.atomic import atomic_write
+from rlgrad.errors import RunDirError
 
 CONFIG = Path(".hydra") / "config.yaml"
 OVERRIDES = Path(".hydra") / "overrides.yaml"
@@ -23,11 +24,57 @@ LAST = "last.pt"
 BEST = "best.pt"
 SUMMARY = "summary.json"
 TRAIN_LOG = "train.log"
+LOCK = ".lock"
 # A sweep job of trial_seeds=N: its .hydra/ is Hydra's, its runs are the seed_<s>/ directories in it.
 TRIAL = "trial.json"
 TRIAL_RUN_PREFIX = "seed_"
 
 FINISHED = ("completed", "solved")
+
+
+class RunLock:
+    """One process trains into a run directory at a time: an exclusive ``flock`` on ``.lock``,
+    held while the run lives. The kernel drops the lock of a process that dies (even by SIGKILL),
+    so a lock left by a killed run is free again and the next run takes it over; the file keeps
+    the holder's pid for the message."""
+
+    def __init__(self, run_dir: str | Path):
+        self.path = Path(run_dir) / LOCK
+        self.file = None
+
+    def acquire(self) -> None:
+        import fcntl
+        import os
+        import socket
+
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        file = self.path.open("a+")
+        try:
+            fcntl.flock(file.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            file.seek(0)
+            holder = file.read().split()
+            file.close()
+            who = f"pid {holder[0]}" + (f" on {holder[1]}" if len(holder) > 1 else "") if holder else "another process"
+            raise RunDirError(f"run directory {self.path.parent} is in use by {who}: wait for that run to end "
+                              "or stop it (Ctrl-C saves it), then run this again") from None
+        file.seek(0)
+        file.truncate()
+        file.write(f"{os.getpid()} {socket.gethostname()}\n")
+        file.flush()
+        self.file = file
+
+    def release(self) -> None:
+        if self.file is not None:
+            self.file.close()  # closing drops the flock; the file stays (the lock is the flock, not the file)
+            self.file = None
+
+    def __enter__(self) -> RunLock:
+        self.acquire()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.release()
 
 
 class RunLog:
@@ -90,7 +137,7 @@ def failed_summary(cfg_like: dict, error: str) -> dict:
     }
 
 
-NEVER_STARTED = {".hydra", TRAIN_LOG}  # all a run directory holds before its run starts
+NEVER_STARTED = {".hydra", TRAIN_LOG, LOCK}  # all a run directory holds before its run starts
 
 
 def remove_if_never_started(run_dir: str | Path) -> bool:

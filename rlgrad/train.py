@@ -43,13 +43,15 @@ def train(cfg: DictConfig | Mapping | TrainConfig, run_dir: str | Path | None = 
         run_dir = HydraConfig.get().runtime.output_dir
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
-    if resume_payload is None:  # the run's config as it runs (derived values resolved); a resumed run keeps its own
-        rundir.save_config(run_dir, config)
-    try:
-        if config.parallel.mode == "none" and not torchrun.under_torchrun():
-            return train_rank(config, run_dir, resume_payload=resume_payload)
-        return launch(config, run_dir, resume_payload)
-    except UserError:
-        if resume_payload is None:  # a resumed run's directory is the run itself
-            rundir.remove_if_never_started(run_dir)
-        raise
+    # One process per run directory (a torchrun rank > 0 trains into a scratch directory of its own).
+    with rundir.RunLock(run_dir):
+        if resume_payload is None:  # the run's config as it runs (derived values resolved); a resumed run keeps its own
+            rundir.save_config(run_dir, config)
+        try:
+            if config.parallel.mode == "none" and not torchrun.under_torchrun():
+                return train_rank(config, run_dir, resume_payload=resume_payload)
+            return launch(config, run_dir, resume_payload)
+        except UserError:
+            if resume_payload is None:  # a resumed run's directory is the run itself
+                rundir.remove_if_never_started(run_dir)
+            raise

@@ -85,6 +85,25 @@ def test_resume_of_a_run_whose_envs_were_not_saved_is_refused_or_says_so(tmp_pat
     assert summary_of(run_dir)["env_steps"] >= 1200
 
 
+def test_one_process_per_run_directory_and_a_killed_holder_frees_it(tmp_path):
+    run_dir = tmp_path / "run"
+    holder = start_run(run_dir, "total_steps=100000000", "checkpoint.every_steps=500", "eval.every_steps=0")
+    try:
+        wait_for((run_dir / "checkpoints" / "last.pt").exists, what="the first checkpoint")
+        second = run_cli("train", f"resume={run_dir}", "total_steps=200000000")
+        assert second.returncode == 2, second.stderr
+        assert f"run directory {run_dir} is in use by pid {holder.pid}" in second.stderr
+        assert len(second.stderr.strip().splitlines()) == 1
+        holder.kill()  # SIGKILL: no summary, no cleanup; the kernel drops its lock
+        holder.wait(timeout=10)
+    finally:
+        holder.kill()
+    saved_at = checkpoint.load(run_dir / "checkpoints" / "last.pt")["counters"]["env_steps"]
+    resumed = run_cli("train", f"resume={run_dir}", f"total_steps={saved_at + 500}")
+    assert resumed.returncode == 0, resumed.stderr  # the stale lock was taken over
+    assert summary_of(run_dir)["status"] == "completed" and summary_of(run_dir)["env_steps"] >= saved_at + 500
+
+
 def test_resume_refuses_a_checkpoint_from_another_run(tmp_path):
     cartpole, acrobot = tmp_path / "cartpole", tmp_path / "acrobot"
     train(compose_config("experiment=smoke", "progress=none", "total_steps=600"), cartpole)

@@ -91,3 +91,58 @@ def test_slurm_launcher_configs_compose(launcher):
 def test_joblib_launcher_config_composes():
     cfg = compose_with_hydra("hydra/launcher=joblib", "hydra.launcher.n_jobs=2")
     assert cfg.hydra.launcher.n_jobs == 2 and cfg.torch_threads == 1
+
+
+def test_trial_seeds_run_every_seed_and_return_their_aggregate(tmp_path):
+    sweep = tmp_path / "sweep"
+    result = run_cli("train", "-m", *SMOKE, "total_steps=400", "eval.every_steps=0", "algo.lr=0.001,0.002",
+                     "trial_seeds=3", "optimized_metric=final_eval_return", "trial_aggregate=min",
+                     f"hydra.sweep.dir={sweep}", timeout=240)
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert f"sweep directory: {sweep}" in result.stdout
+    for job in ("0", "1"):
+        trial = json.loads((sweep / job / "trial.json").read_text())
+        finals = [summaries(sweep / job)[f"seed_{s}"]["final_eval_return"] for s in (0, 1, 2)]
+        assert trial["seeds"] == [0, 1, 2] and trial["values"] == pytest.approx(finals)
+        assert trial["aggregate"] == "min" and trial["value"] == pytest.approx(min(finals))
+        seeds = {summaries(sweep / job)[f"seed_{s}"]["seed"] for s in (0, 1, 2)}
+        assert seeds == {0, 1, 2}  # each sub-run its own seed, its own summary
+    # rlgrad report groups each trial's seeds.
+    report = run_cli("report", str(sweep), "plot=false")
+    assert report.returncode == 0, report.stderr
+    assert "6 runs in 2 groups" in report.stdout and "3/3" in report.stdout
+
+
+def test_a_killed_optuna_sweep_continues_its_study(tmp_path):
+    import optuna
+    from optuna.trial import TrialState
+
+    from conftest import start_cli, wait_for
+
+    command = ("train", "hparams_search=a2c_cartpole", *SMOKE, "total_steps=3000", "eval.every_steps=1000",
+               "hydra.sweeper.n_trials=3", "trial_seeds=2", f"hydra.sweep.dir={tmp_path / 'study'}")
+    first = start_cli(*command)
+    study_dir = tmp_path / "study"
+    try:
+        # Kill the launcher (no goodbye) while its second trial is running.
+        wait_for(lambda: (study_dir / "0" / "trial.json").exists() and (study_dir / "1" / "seed_0").exists(),
+                 timeout=120, what="the second trial to start")
+        first.kill()
+        first.wait(timeout=10)
+    finally:
+        first.kill()
+    storage = f"sqlite:///{study_dir / 'optuna.db'}"
+    states = [t.state for t in optuna.load_study(study_name="a2c_cartpole", storage=storage).trials]
+    assert states == [TrialState.COMPLETE, TrialState.RUNNING]  # one done, one cut short
+
+    again = run_cli(*command, timeout=240)  # the same command
+    assert again.returncode == 0, again.stderr[-2000:]
+    assert "continuing study a2c_cartpole: 1 trial(s) finished, 1 left running" in again.stdout + again.stderr
+    trials = optuna.load_study(study_name="a2c_cartpole", storage=storage).trials
+    complete = [t for t in trials if t.state == TrialState.COMPLETE]
+    assert [t.state for t in trials][:2] == [TrialState.COMPLETE, TrialState.FAIL]  # the first kept as it was
+    assert len(complete) == 3  # n_trials finished in all, not 3 more
+    assert complete[1].params == trials[1].params  # the interrupted trial re-run first, same parameters
+    assert sorted(p.name for p in study_dir.iterdir() if p.name.isdigit()) == ["0", "1", "2", "3"]  # nothing overwritten
+    results = yaml.safe_load((study_dir / "optimization_results.yaml").read_text())
+    assert results["best_value"] == pytest.approx(max(t.value for t in complete))

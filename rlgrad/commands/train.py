@@ -8,16 +8,20 @@ failed runs end in one line and their exit code (:func:`rlgrad.errors.exit_code`
 from __future__ import annotations
 
 import contextlib
+import copy
+import json
 import os
 import re
 import shlex
 import sys
 from pathlib import Path
 
+import numpy as np
 from hydra.experimental.callback import Callback
 from omegaconf import DictConfig
 
 from rlgrad import rundir
+from rlgrad.commands.report import iqm
 from rlgrad.config import CONFIG_DIR, env_spec, group_options, suggest_key, validate
 from rlgrad.errors import (
     ConfigError,
@@ -195,14 +199,47 @@ def _run_job(cfg: DictConfig):
         except ConfigError:
             rundir.remove_if_never_started(run_dir)  # a run that never started leaves no directory
             raise
+    if config.trial_seeds > 1:
+        return run_trial(config, run_dir)
     summary = train(config, run_dir, resume_payload=payload)
     print_outcome(summary, run_dir)
-    if config.optimized_metric is None:
-        return summary
+    return summary if config.optimized_metric is None else objective(summary, config)
+
+
+def objective(summary: dict, config) -> float:
+    """What a sweeper optimizes: the summary's ``optimized_metric`` (an unsolved run's
+    ``solved_at_step`` counts as the whole budget)."""
     value = summary[config.optimized_metric]
     if value is None and config.optimized_metric == "solved_at_step":
-        value = config.total_steps  # unsolved within the budget counts as the whole budget
+        value = config.total_steps
     return float(value) if value is not None else float("nan")
+
+
+AGGREGATES = {"mean": lambda v: float(np.mean(v)), "min": lambda v: float(np.min(v)), "iqm": iqm}
+
+
+def run_trial(config, trial_dir: Path):
+    """``trial_seeds=N``: seeds ``seed .. seed+N-1``, each a complete run in ``seed_<s>/``; the
+    trial's value is their ``trial_aggregate`` of ``optimized_metric``, written to ``trial.json``."""
+    from rlgrad.train import train
+
+    summaries = {}
+    for seed in range(config.seed, config.seed + config.trial_seeds):
+        seed_config = copy.deepcopy(config)
+        seed_config.seed, seed_config.trial_seeds = seed, 1
+        seed_dir = trial_dir / f"{rundir.TRIAL_RUN_PREFIX}{seed}"
+        summaries[seed] = train(seed_config, seed_dir)
+        print_outcome(summaries[seed], seed_dir)
+    record = {"seeds": list(summaries), "statuses": [s["status"] for s in summaries.values()]}
+    if config.optimized_metric is not None:
+        values = [objective(s, config) for s in summaries.values()]
+        value = AGGREGATES[config.trial_aggregate](values)
+        record |= {"metric": config.optimized_metric, "aggregate": config.trial_aggregate, "values": values,
+                   "value": value}
+        print(f"trial {shown_path(trial_dir)}: {config.trial_aggregate} {config.optimized_metric} over "
+              f"{len(values)} seeds = {value:.4g} ({', '.join(f'{v:.4g}' for v in values)})", flush=True)
+    (trial_dir / rundir.TRIAL).write_text(json.dumps(record, indent=2) + "\n")
+    return record.get("value", record)
 
 
 def shown_path(path: Path) -> Path:

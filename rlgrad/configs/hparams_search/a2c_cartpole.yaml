@@ -2,9 +2,11 @@
 # Optuna (TPE) search over A2C's main knobs on CartPole-v1:
 #   rlgrad train hparams_search=a2c_cartpole total_steps=100000
 #   rlgrad train hparams_search=a2c_cartpole hydra.sweeper.n_trials=50 hydra/launcher=joblib hydra.sweeper.n_jobs=2
-# Every trial is a complete run directory under outputs/multirun/<date>_<time>/<n>/; the search
-# ends with optimization_results.yaml (best_params, best_value) in that sweep directory.
-# Each trial returns `optimized_metric` from its summary.json to the sweeper.
+# Every trial is a complete run directory under outputs/hparams_search/a2c_cartpole/<n>/ (with
+# trial_seeds=N: N seed runs, seed_<s>/, in it); the search ends with optimization_results.yaml
+# (best_params, best_value) there. Each trial returns `optimized_metric` from its summary.json (with
+# trial_seeds: their trial_aggregate) to the sweeper. The study is in optuna.db: the same command,
+# re-run after the launcher died, continues it (hydra.sweeper.study_name=... starts another).
 # Budgets (total_steps, eval.*) are not set here, so experiment=smoke or command-line values apply.
 defaults:
   - override /algo: a2c
@@ -18,14 +20,17 @@ stop_return: solved        # a trial that solves CartPole stops early: cheaper t
 
 hydra:
   mode: MULTIRUN           # no -m needed
+  sweep:
+    dir: outputs/hparams_search/${hydra.sweeper.study_name}   # one study, one directory: re-running continues it
   sweeper:
+    _target_: hydra_plugins.rlgrad_sweeper.ResumableOptunaSweeper             # the optuna sweeper, resumable
     sampler:
       _target_: optuna.samplers.TPESampler
       seed: 1234           # the same trials in the same order on every machine
       n_startup_trials: 10 # random trials before TPE models the results
     direction: maximize
     study_name: a2c_cartpole
-    storage: null          # in memory (optuna 2.10's sqlite:///... storage needs sqlalchemy<2)
+    storage: sqlite:///${hydra.sweep.dir}/optuna.db  # the study survives the launcher (null: in memory)
     n_trials: 30
     n_jobs: 1              # trials per batch; with hydra/launcher=joblib a batch runs in parallel
     # Checked per batch: 1.0 lets a diverged trial (lr too high) fail alone, the search goes on.

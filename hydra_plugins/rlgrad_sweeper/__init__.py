@@ -1,0 +1,66 @@
+"""rlgrad's Hydra sweeper plugin (Hydra finds sweepers in the ``hydra_plugins`` namespace only).
+
+Optuna studies that survive a dead launcher, on hydra-optuna-sweeper.
+
+:class:`ResumableOptunaSweeper` is the plugin's ``OptunaSweeper`` with one step before its sweep:
+when the study already exists in its storage (re-running the same sweep command after the
+launcher was killed), it goes on instead of starting over. Completed (and failed) trials are kept
+and count towards ``n_trials``; a trial the dead launcher left running is marked failed and its
+parameters are queued again, so it is re-run first; new jobs are numbered after the existing ones,
+so no job directory is overwritten. ``hparams_search`` configs keep the study in
+``<sweep dir>/optuna.db`` (sqlite), the sweep directory named after the study.
+"""
+
+from __future__ import annotations
+
+import logging
+import warnings
+from pathlib import Path
+
+from hydra_plugins.hydra_optuna_sweeper.optuna_sweeper import OptunaSweeper
+
+log = logging.getLogger("rlgrad")
+
+
+def _sqlite_file(storage: str) -> Path | None:
+    prefix = "sqlite:///"
+    return Path(storage[len(prefix):]) if isinstance(storage, str) and storage.startswith(prefix) else None
+
+
+def continue_study(impl) -> None:
+    """Bring the plugin's sweeper (``impl``: storage, study_name, n_trials, job_idx) up to a
+    study that exists already; nothing for a new study or an in-memory one."""
+    import optuna
+    from optuna.trial import TrialState
+
+    if not impl.storage:
+        return
+    database = _sqlite_file(str(impl.storage))
+    if database is not None:
+        database.parent.mkdir(parents=True, exist_ok=True)  # sqlite makes the file, not its directory
+        if not database.exists():
+            return
+    try:
+        study = optuna.load_study(study_name=impl.study_name, storage=impl.storage)
+    except KeyError:  # no such study in this storage yet
+        return
+    trials = study.get_trials(deepcopy=False)
+    left_running = [t for t in trials if t.state == TrialState.RUNNING]
+    finished = sum(t.state in (TrialState.COMPLETE, TrialState.PRUNED, TrialState.FAIL) for t in trials)
+    with warnings.catch_warnings():  # enqueue_trial is "experimental" in optuna 2.10
+        warnings.simplefilter("ignore")
+        for trial in left_running:
+            study.tell(trial.number, state=TrialState.FAIL)
+            study.enqueue_trial(trial.params)
+    impl.n_trials = max(0, impl.n_trials - finished)
+    impl.job_idx = len(trials)
+    log.info("continuing study %s: %d trial(s) finished, %d left running by a stopped launcher (re-run first), "
+             "%d to go", impl.study_name, finished, len(left_running), impl.n_trials)
+
+
+class ResumableOptunaSweeper(OptunaSweeper):
+    """hydra-optuna-sweeper's sweeper that continues a study it finds in its storage."""
+
+    def sweep(self, arguments: list[str]) -> None:
+        continue_study(self.sweeper)
+        return super().sweep(arguments)

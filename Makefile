@@ -3,7 +3,7 @@ PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-stamp
-EXTRAS := dev,box2d,report,video,export,sweep,fast
+EXTRAS := dev,box2d,report,video,export,sweep,fast,mlflow,wandb
 
 .DEFAULT_GOAL := help
 .PHONY: help setup train test test-fast smoke lint bench clean

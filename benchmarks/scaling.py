@@ -1,8 +1,9 @@
-"""Distributed A2C scaling on this machine: training steps/s and time-to-solve CartPole-v1 with 1
-and 2 workers, in sync and async mode; median of 3 seeds.
+"""Parallel scaling on this machine: training steps/s and time-to-solve CartPole-v1 with 1 and 2
+workers, in sync and async layouts (``algo=da2c parallel=sync|async``); median of 3 seeds.
 
     python benchmarks/scaling.py                           # sync and async, 1 and 2 workers, 3 seeds
     python benchmarks/scaling.py --workers 1,2,4 --seeds 5 env.num_envs=16
+    python benchmarks/scaling.py --modes sync algo=nstep   # any algorithm runs in any layout
 
 Two runs per (mode, workers, seed), through the real config composition and ``train()`` (which
 launches the workers), one at a time:
@@ -28,13 +29,11 @@ import tempfile
 import time
 from pathlib import Path
 
-from hydra import compose, initialize_config_dir
-
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-import rlgrad.config  # noqa: E402,F401  (registers the config schema with Hydra)
-from rlgrad.distributed import available_cores  # noqa: E402
+from rlgrad.config import compose_config  # noqa: E402
+from rlgrad.parallel.workers import available_cores  # noqa: E402
 from rlgrad.train import train  # noqa: E402
 
 COMMON = ["algo=da2c", "env=cartpole", "checkpoint.every_steps=0", "progress=none"]
@@ -43,10 +42,8 @@ SOLVE = ["stop_return=475", "eval.every_steps=5000", "eval.episodes=20", "eval.d
 
 
 def run(overrides: list[str], out: Path) -> dict:
-    with initialize_config_dir(config_dir=str(ROOT / "configs"), version_base="1.3"):
-        cfg = compose(config_name="train", overrides=overrides)
     start = time.perf_counter()
-    summary = train(cfg, run_dir=out)
+    summary = train(compose_config(*overrides), run_dir=out)
     summary["process_seconds"] = time.perf_counter() - start
     return summary
 
@@ -69,13 +66,13 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         for mode in args.modes.split(","):
             for workers in (int(w) for w in args.workers.split(",")):
-                base = [*COMMON, f"algo.mode={mode}", f"algo.workers={workers}", *args.overrides]
+                base = [*COMMON, f"parallel={mode}", f"parallel.workers={workers}", *args.overrides]
                 sps, solved, steps, seconds, startup = [], [], [], [], []
                 for seed in range(args.seeds):
                     name = f"{mode}-{workers}-{seed}"
                     t = run([*base, f"seed={seed}", f"total_steps={args.throughput_steps}", "eval.every_steps=0",
                              "eval.episodes=1"], Path(tmp) / f"{name}-throughput")
-                    sps.append(t["env_steps"] / t["wall_seconds"])
+                    sps.append(t["train_sps"])
                     s = run([*base, f"seed={seed}", *SOLVE], Path(tmp) / f"{name}-solve")
                     startup.append(s["process_seconds"] - s["wall_seconds"])
                     ok = s["solved_at_step"] is not None
@@ -93,7 +90,7 @@ def main() -> None:
 
     print()
     extra = f"; overrides: {' '.join(args.overrides)}" if args.overrides else ""
-    print(f"CartPole-v1, algo=da2c, {available_cores()} CPU cores, env.num_envs per worker{extra}; "
+    print(f"CartPole-v1, algo=da2c (A2C), {available_cores()} CPU cores, env.num_envs per worker{extra}; "
           f"median of {args.seeds} seeds; load average {load_before[0]:.2f} before, {load_after[0]:.2f} after")
     print("| mode | workers | training steps/s | solved | steps to solve | seconds to solve | start-up s |")
     print("|---|---|---|---|---|---|---|")

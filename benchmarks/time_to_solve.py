@@ -18,11 +18,10 @@ import tempfile
 import time
 from pathlib import Path
 
-from hydra import compose, initialize_config_dir
-
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+from rlgrad.config import compose_config  # noqa: E402
 from rlgrad.train import train  # noqa: E402
 
 BENCH_OVERRIDES = [
@@ -39,8 +38,7 @@ BUDGETS = {"reinforce": 1_500_000, "a2c": 1_000_000, "nstep": 1_000_000}
 
 def run_one(algo: str, seed: int, extra: list[str], out: Path) -> dict:
     overrides = [f"algo={algo}", f"seed={seed}", f"total_steps={BUDGETS.get(algo, 1_000_000)}", *BENCH_OVERRIDES, *extra]
-    with initialize_config_dir(config_dir=str(ROOT / "configs"), version_base="1.3"):
-        cfg = compose(config_name="train", overrides=overrides)
+    cfg = compose_config(*overrides)
     start = time.perf_counter()
     summary = train(cfg, run_dir=out / f"{algo}-{seed}")
     summary["process_seconds"] = time.perf_counter() - start

@@ -139,7 +139,7 @@ class LoggerConfig:
 
 @dataclass
 class MlflowConfig:
-    tracking_uri: str | None = None  # null: MLFLOW_TRACKING_URI, else mlflow's default (./mlruns)
+    tracking_uri: str | None = None  # null: MLFLOW_TRACKING_URI, else mlflow's default (sqlite:///mlflow.db)
     experiment: str = "rlgrad"  # the MLflow experiment the run goes into
 
 

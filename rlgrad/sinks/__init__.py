@@ -6,9 +6,10 @@ Only rank 0 of a run has sinks. A resumed run passes each sink the step of its c
 and points past it are dropped, as the run writes them again) and the state the sink saved in
 the checkpoint (a tracker's run id, so the run continues the same tracker run).
 
-A tracker (MLflow, W&B) that fails gives one warning line and is dropped, and the run goes on with
-the other sinks, unless ``logger.strict=true``. The run's own files (CSV, TensorBoard) are never
-dropped: a full disk is an error.
+A tracker (MLflow, W&B) that fails, when it starts or later, gives one warning line and is dropped,
+and the run goes on with the other sinks, unless ``logger.strict=true``. A tracker whose package
+is not installed is a config error (the extra to install). The run's own files (CSV,
+TensorBoard) are never dropped: a full disk is an error.
 """
 
 from __future__ import annotations
@@ -16,7 +17,9 @@ from __future__ import annotations
 import logging
 from pathlib import Path
 
-from rlgrad.errors import TrainingFailed
+from rlgrad.config import to_container
+from rlgrad.errors import ConfigError, TrainingFailed
+from rlgrad.rundir import TRIAL_RUN_PREFIX
 
 log = logging.getLogger("rlgrad")
 
@@ -100,6 +103,58 @@ class Sinks:
         self.sinks = []
 
 
+# Trackers: logger name (also the package it needs and rlgrad's extra) -> (module, class).
+TRACKERS = {"mlflow": ("rlgrad.sinks.mlflow_sink", "MlflowSink"), "wandb": ("rlgrad.sinks.wandb_sink", "WandbSink")}
+
+
+def first_line(exc: BaseException) -> str:
+    text = str(exc).strip()
+    return f"{type(exc).__name__}: {text.splitlines()[0]}" if text else type(exc).__name__
+
+
+def run_name(run_dir: Path) -> str:
+    """A tracker run's name: the run directory's last two parts (``a2c-cartpole/2026-05-01_12-00-00-123456``,
+    a sweep job's ``2026-05-01_12-00-00-123456/3``), three for a trial's ``seed_<s>``. The directory's
+    own name is a timestamp or a job number that every sweep repeats; with its parent it is unique,
+    readable, and the path under outputs/ that leads to the run's files."""
+    parts = Path(run_dir).resolve().parts
+    keep = 3 if parts[-1].startswith(TRIAL_RUN_PREFIX) else 2
+    return "/".join(parts[-keep:])
+
+
+def tracked_config(config) -> dict:
+    """The resolved config a tracker records: all of it but ``resume`` (a path, not a setting)."""
+    values = to_container(config)
+    values.pop("resume", None)
+    return values
+
+
+def _require(name: str) -> None:
+    """A chosen tracker's package, or a one-line ConfigError naming the extra."""
+    import importlib
+
+    try:
+        importlib.import_module(name)
+    except ImportError as exc:
+        raise ConfigError(f"logger {name} needs the {name} extra ({first_line(exc)}): "
+                          f"pip install 'rlgrad[{name}]'") from None
+
+
+def _start_tracker(name: str, config, run_dir: Path, resume_step: int | None, saved: dict, strict: bool):
+    """The tracker's sink, or None (one warning line) when it cannot start: a bad URI, no server."""
+    import importlib
+
+    module, cls = TRACKERS[name]
+    try:
+        return getattr(importlib.import_module(module), cls)(config, run_dir, resume_step, saved.get(name))
+    except Exception as exc:
+        if strict:
+            raise TrainingFailed(f"logger {name} could not start ({first_line(exc)}); logger.strict=true") from exc
+        log.warning("logger %s could not start and is left out of this run (%s); "
+                    "logger.strict=true makes this an error", name, first_line(exc))
+        return None
+
+
 def build_sinks(config, run_dir: Path, resume_step: int | None = None, saved: dict | None = None) -> Sinks:
     """The sinks ``config.logger`` names, for ``run_dir``; ``resume_step`` and ``saved`` on resume."""
     from rlgrad.sinks.files import CsvSink
@@ -107,9 +162,16 @@ def build_sinks(config, run_dir: Path, resume_step: int | None = None, saved: di
 
     chosen = config.logger
     saved = saved or {}
+    trackers = [name for name in TRACKERS if getattr(chosen, name)]
+    for name in trackers:  # before any sink touches the run directory
+        _require(name)
     sinks: list = []
     if chosen.csv:
         sinks.append(CsvSink(run_dir, resume_step))
     if chosen.tensorboard:
         sinks.append(TensorBoardSink(run_dir, resume_step))
+    for name in trackers:
+        sink = _start_tracker(name, config, Path(run_dir), resume_step, saved, chosen.strict)
+        if sink is not None:
+            sinks.append(sink)
     return Sinks(sinks, strict=chosen.strict)

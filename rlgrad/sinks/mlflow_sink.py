@@ -1,0 +1,143 @@
+"""An MLflow run (``logger=[...,mlflow]``, the ``mlflow`` extra): the metrics.csv columns under the
+TensorBoard tags, evaluations, the resolved config as params and the summary's numbers as final
+metrics, in ``mlflow.experiment`` of ``mlflow.tracking_uri``.
+
+It talks to the store through :class:`mlflow.tracking.MlflowClient` rather than the fluent API:
+no process-wide active run, so runs trained one after another in one process (tests, sweeps
+with the basic launcher) never log into each other's run.
+
+Resume: the run id is saved in every checkpoint; a resumed run reopens that MLflow run. MLflow
+keeps every value logged for a step (it has no purge), and the points past the checkpoint that
+the interrupted process logged are already there, so each metric continues after the last step
+the run has for it: nothing is logged twice, nothing is deleted.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import os
+import time
+from pathlib import Path
+
+from rlgrad.sinks import run_name, scalar_tags, tracked_config
+
+# MLflow retries an unreachable server 7 times with exponential backoff and a 120 s timeout: a
+# run would wait minutes before its one warning. rlgrad's defaults (the user's variables win):
+FAIL_FAST = {"MLFLOW_HTTP_REQUEST_MAX_RETRIES": "2", "MLFLOW_HTTP_REQUEST_BACKOFF_FACTOR": "1",
+             "MLFLOW_HTTP_REQUEST_TIMEOUT": "20"}
+# What the summary's status makes of the MLflow run.
+RUN_STATUS = {"completed": "FINISHED", "solved": "FINISHED", "interrupted": "KILLED", "failed": "FAILED"}
+
+
+def quiet() -> None:
+    """MLflow (database set-up), alembic (migrations) and urllib3 (each retry) log at INFO or
+    WARNING on our behalf; a failure reaches the user as the sink's one warning line instead."""
+    for name, level in (("mlflow", logging.WARNING), ("alembic", logging.WARNING), ("urllib3", logging.ERROR)):
+        logging.getLogger(name).setLevel(level)
+
+
+def param_value(value) -> str:
+    """A config value as the command line writes it: null, true, [64, 64]."""
+    if value is None:
+        return "null"
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, (list, tuple, dict)):
+        return json.dumps(value)
+    return str(value)
+
+
+def flatten(node: dict, prefix: str = "") -> dict[str, str]:
+    """Nested config -> ``{"algo.lr": "0.002", ...}`` (an empty mapping stays one ``{}`` param)."""
+    flat = {}
+    for key, value in node.items():
+        if isinstance(value, dict) and value:
+            flat.update(flatten(value, f"{prefix}{key}."))
+        else:
+            flat[f"{prefix}{key}"] = param_value(value)
+    return flat
+
+
+def params_of(config) -> dict[str, str]:
+    from mlflow.utils import validation
+
+    longest = getattr(validation, "MAX_PARAM_VAL_LENGTH", 500)  # 500 before MLflow 1.29's raise
+    return {key: value[:longest] for key, value in flatten(tracked_config(config)).items()}
+
+
+def chunks(items: list, size: int):
+    for start in range(0, len(items), size):
+        yield items[start:start + size]
+
+
+class MlflowSink:
+    name = "mlflow"
+    tracker = True
+
+    def __init__(self, config, run_dir: Path, resume_step: int | None = None, saved: dict | None = None):
+        for variable, value in FAIL_FAST.items():
+            os.environ.setdefault(variable, value)
+        quiet()
+        from mlflow.entities import Param, RunTag
+        from mlflow.tracking import MlflowClient
+
+        self.client = MlflowClient(tracking_uri=config.mlflow.tracking_uri)  # null: MLFLOW_TRACKING_URI / default
+        self.last_steps: dict[str, int] = {}  # per metric: the last step the run has (a resumed run)
+        params = params_of(config)
+        run_id = (saved or {}).get("run_id")
+        if run_id:
+            run = self.client.get_run(run_id)
+            self.client.update_run(run_id, status="RUNNING")
+            for key in run.data.metrics:
+                self.last_steps[key] = max(m.step for m in self.client.get_metric_history(run_id, key))
+            logged = run.data.params
+            # Params cannot change once logged: a raised budget (total_steps) is kept as a tag.
+            new = [Param(k, v) for k, v in params.items() if k not in logged]
+            changed = [RunTag(f"resumed.{k}", v) for k, v in params.items() if k in logged and logged[k] != v]
+        else:
+            experiment = self.client.get_experiment_by_name(config.mlflow.experiment)
+            experiment_id = (experiment.experiment_id if experiment is not None
+                             else self.client.create_experiment(config.mlflow.experiment))
+            run = self.client.create_run(experiment_id, run_name=run_name(run_dir),
+                                         tags={"rlgrad.run_dir": str(Path(run_dir).resolve())})
+            run_id = run.info.run_id
+            new, changed = [Param(k, v) for k, v in params.items()], []
+        self.run_id = run_id
+        for batch in chunks(new, 100):  # MLflow's limit of params per batch
+            self.client.log_batch(run_id, params=batch)
+        if changed:
+            self.client.log_batch(run_id, tags=changed)
+
+    def _log(self, values: dict[str, float], step: int) -> None:
+        from mlflow.entities import Metric
+
+        now = int(time.time() * 1000)
+        metrics = [Metric(key, float(value), now, step) for key, value in values.items()
+                   if step > self.last_steps.get(key, -1)]
+        if metrics:
+            self.client.log_batch(self.run_id, metrics=metrics)
+
+    def log_row(self, row: dict) -> None:
+        self._log(scalar_tags(row), int(row["step"]))
+
+    def log_eval(self, step: int, mean: float, std: float, episodes: int) -> None:
+        self._log({"eval/return_mean": mean, "eval/return_std": std}, step)
+
+    def log_episodes(self, rows: list[dict]) -> None:
+        """Not sent: thousands of points per run, one request each batch; episodes.csv has them and
+        charts/episodic_return their mean per row."""
+
+    def finish(self, config, summary: dict) -> None:
+        finals = {k: v for k, v in summary.items()
+                  if isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)}
+        self._log(finals, int(summary.get("env_steps") or 0))
+        self.client.set_tag(self.run_id, "rlgrad.status", str(summary.get("status")))
+        self.client.set_terminated(self.run_id, RUN_STATUS.get(summary.get("status"), "FINISHED"))
+
+    def state(self) -> dict:
+        return {"run_id": self.run_id}
+
+    def close(self) -> None:
+        """Nothing held open: every call went to the store as it was made."""

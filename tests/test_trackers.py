@@ -1,0 +1,257 @@
+"""MLflow and W&B sinks with the real libraries, offline: what they log, resume into the same
+tracker run without a step twice, and how a tracker that cannot start or is not installed fails."""
+
+import json
+import shutil
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+
+from conftest import SMOKE, compose_config, read_csv, run_cli, summary_of
+from rlgrad.errors import ConfigError, exit_code
+from rlgrad.sinks import scalar_tags
+from rlgrad.train import train
+
+# Periodic checkpoints to resume from; the resumed run raises the budget, so it has steps to add.
+RUN = (*SMOKE, "total_steps=600", "checkpoint.every_steps=200", "checkpoint.keep=5")
+RAISED = "total_steps=1000"
+# sqlalchemy 2.1 deprecates a loader MLflow's store uses: not ours to fix.
+pytestmark = pytest.mark.filterwarnings("ignore:The ``noload`` loader strategy:DeprecationWarning")
+MLFLOW_VARIABLES = ("MLFLOW_TRACKING_URI", "MLFLOW_HTTP_REQUEST_MAX_RETRIES", "MLFLOW_HTTP_REQUEST_BACKOFF_FACTOR",
+                    "MLFLOW_HTTP_REQUEST_TIMEOUT")
+
+
+def points(run_dir: Path) -> dict[str, list[int]]:
+    """{tag: steps} as the sinks log them: every metrics.csv row through scalar_tags, and eval.csv."""
+    tags: dict[str, list[int]] = {}
+    for row in read_csv(run_dir / "metrics.csv"):
+        numbers = {k: float(v) for k, v in row.items() if v != ""}
+        for tag in scalar_tags(numbers):
+            tags.setdefault(tag, []).append(int(numbers["step"]))
+    for row in read_csv(run_dir / "eval.csv"):
+        for tag in ("eval/return_mean", "eval/return_std"):
+            tags.setdefault(tag, []).append(int(row["step"]))
+    return tags
+
+
+def resumed_copy(run_dir: Path, tmp_path: Path) -> Path:
+    """The run as if it had stopped right after its first periodic checkpoint (tests/test_reliability.py)."""
+    periodic = sorted((run_dir / "checkpoints").glob("step_*.pt"), key=lambda p: int(p.stem[5:]))
+    stopped = tmp_path / "stopped"
+    shutil.copytree(run_dir, stopped)
+    shutil.copy(periodic[0], stopped / "checkpoints" / "last.pt")
+    return stopped
+
+
+def noise(result) -> list[str]:
+    """The lines of a CLI run besides its own outcome lines: what a tracker printed."""
+    outcome = ("resuming ", "run directory:", "final evaluation return:", "tensorboard --logdir")
+    return [line for line in (result.stdout + result.stderr).splitlines() if not line.startswith(outcome)]
+
+
+def saved_state(run_dir: Path) -> dict:
+    return torch.load(run_dir / "checkpoints" / "last.pt", weights_only=False)["sinks"]
+
+
+# ---- MLflow ------------------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def mlflow_db(tmp_path_factory):
+    """One sqlite store for the module: creating its tables takes seconds."""
+    pytest.importorskip("mlflow")
+    from mlflow.tracking import MlflowClient
+
+    uri = f"sqlite:///{tmp_path_factory.mktemp('mlflow') / 'mlflow.db'}"
+    MlflowClient(tracking_uri=uri).search_experiments()
+    return uri
+
+
+@pytest.fixture
+def mlflow_env(monkeypatch):
+    """No MLflow setting of the machine's environment; the sink's defaults are undone afterwards."""
+    for variable in MLFLOW_VARIABLES:
+        monkeypatch.delenv(variable, raising=False)
+    return monkeypatch
+
+
+def history(client, run_id: str) -> dict[str, list[tuple[int, float]]]:
+    run = client.get_run(run_id)
+    return {key: sorted((m.step, m.value) for m in client.get_metric_history(run_id, key))
+            for key in run.data.metrics}
+
+
+def test_mlflow_logs_the_run_and_resume_continues_it(mlflow_db, mlflow_env, tmp_path):
+    from mlflow.tracking import MlflowClient
+
+    client = MlflowClient(tracking_uri=mlflow_db)
+    run_dir = tmp_path / "a2c-cartpole" / "2026-01-01_00-00-00-000001"
+    summary = train(compose_config(*RUN, "logger=[csv,mlflow]", f"mlflow.tracking_uri={mlflow_db}",
+                                   "mlflow.experiment=logs"), run_dir)
+    (run,) = client.search_runs([client.get_experiment_by_name("logs").experiment_id])
+    assert run.info.run_name == "a2c-cartpole/2026-01-01_00-00-00-000001"
+    assert run.info.status == "FINISHED" and run.data.tags["rlgrad.status"] == "completed"
+    assert saved_state(run_dir) == {"mlflow": {"run_id": run.info.run_id}}
+    params = run.data.params
+    assert params["algo.name"] == "a2c" and params["algo.lr"] == "0.002" and params["env.id"] == "CartPole-v1"
+    assert params["model.hidden"] == "[64, 64]" and params["stop_return"] == "null" and params["total_steps"] == "600"
+    assert "resume" not in params
+    logged = history(client, run.info.run_id)
+    expected = points(run_dir)
+    assert {k: [s for s, _ in v] for k, v in logged.items() if k in expected} == expected  # TensorBoard's tags
+    for key in ("best_eval_return", "final_eval_return", "env_steps", "wall_seconds"):
+        assert logged[key] == [(summary["env_steps"], pytest.approx(summary[key]))]
+
+    stopped = resumed_copy(run_dir, tmp_path)
+    result = run_cli("train", f"resume={stopped}", RAISED)
+    assert result.returncode == 0, result.stderr
+    assert noise(result) == []
+    (again,) = client.search_runs([run.info.experiment_id])
+    assert again.info.run_id == run.info.run_id and again.info.status == "FINISHED"  # the same MLflow run
+    assert again.data.tags["resumed.total_steps"] == "1000"  # params cannot change: the new budget is a tag
+    resumed = history(client, run.info.run_id)
+    last = summary["env_steps"]
+    for key, values in resumed.items():
+        steps = [s for s, _ in values]
+        assert len(steps) == len(set(steps)), (key, steps)  # no step twice
+        assert [p for p in values if p[0] <= last] == logged[key]  # what it had is untouched
+    after = {k: [s for s in v if s > last] for k, v in points(stopped).items()}
+    assert {k: [s for s, _ in v if s > last] for k, v in resumed.items() if k in after} == after
+    assert resumed["env_steps"][-1] == (summary_of(stopped)["env_steps"], 1001)
+
+
+def test_unreachable_mlflow_is_one_warning_and_the_run_goes_on(mlflow_env, tmp_path):
+    pytest.importorskip("mlflow")
+    run_dir = tmp_path / "run"
+    # The sink's own retry defaults (no MLFLOW_HTTP_* set) make the warning come in seconds.
+    result = run_cli("train", *SMOKE, "total_steps=600", "logger=[csv,mlflow]", "mlflow.tracking_uri=http://127.0.0.1:9",
+                     f"hydra.run.dir={run_dir}", timeout=90)
+    assert result.returncode == 0, result.stderr
+    others = noise(result)
+    assert len(others) == 1 and "[WARNING] - logger mlflow could not start" in others[0], others  # nothing else
+    assert summary_of(run_dir)["status"] == "completed"
+    assert read_csv(run_dir / "metrics.csv") and read_csv(run_dir / "eval.csv")
+
+
+def test_unreachable_mlflow_with_strict_is_a_one_line_error(mlflow_env, tmp_path):
+    pytest.importorskip("mlflow")
+    result = run_cli("train", *SMOKE, "total_steps=600", "logger=[csv,mlflow]", "logger.strict=true",
+                     "mlflow.tracking_uri=http://127.0.0.1:9", f"hydra.run.dir={tmp_path / 'run'}",
+                     env={"MLFLOW_HTTP_REQUEST_MAX_RETRIES": "0"}, timeout=90)
+    assert result.returncode == 1
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("rlgrad: error: training failed: logger mlflow could not start")
+    assert "logger.strict=true" in lines[0]
+
+
+# ---- W&B ---------------------------------------------------------------------------------------
+@pytest.fixture
+def wandb_home(tmp_path, monkeypatch):
+    """W&B with no account and its settings and caches under tmp_path (nothing of this machine's)."""
+    pytest.importorskip("wandb")
+    for variable in ("WANDB_API_KEY", "WANDB_BASE_URL", "WANDB_MODE", "WANDB_DIR", "WANDB_RUN_ID", "WANDB_RESUME",
+                     "WANDB_PROJECT", "WANDB_ENTITY", "WANDB_INIT_TIMEOUT"):
+        monkeypatch.delenv(variable, raising=False)
+    for variable, folder in (("HOME", "home"), ("WANDB_CONFIG_DIR", "wandb-config"), ("WANDB_CACHE_DIR", "wandb-cache"),
+                             ("WANDB_DATA_DIR", "wandb-data")):
+        monkeypatch.setenv(variable, str(tmp_path / folder))
+    return monkeypatch
+
+
+def key_of(item) -> str:
+    return item.key or "/".join(item.nested_key)  # W&B stores "charts/sps" as nested keys
+
+
+def offline_runs(run_dir: Path) -> list[dict]:
+    """Each offline file of the run, read back as W&B wrote it: id, name, config, history, summary."""
+    from wandb.proto import wandb_internal_pb2
+    from wandb.sdk.internal import datastore
+
+    runs = []
+    for path in sorted((run_dir / "wandb").glob("offline-run-*/run-*.wandb")):
+        run = {"config": {}, "history": [], "summary": {}}
+        store = datastore.DataStore()
+        store.open_for_scan(str(path))
+        while (data := store.scan_data()) is not None:
+            record = wandb_internal_pb2.Record()
+            record.ParseFromString(data)
+            kind = record.WhichOneof("record_type")
+            if kind == "run":
+                run["id"], run["name"] = record.run.run_id, record.run.display_name
+                run["config"].update({u.key: json.loads(u.value_json) for u in record.run.config.update})
+            elif kind == "config":
+                run["config"].update({u.key: json.loads(u.value_json) for u in record.config.update})
+            elif kind == "history":
+                items = {key_of(i): json.loads(i.value_json) for i in record.history.item}
+                run["history"].append({k: v for k, v in items.items() if not k.startswith("_")}
+                                      | {"_step": record.history.step.num})
+            elif kind == "summary":
+                run["summary"].update({key_of(u): json.loads(u.value_json) for u in record.summary.update})
+        store.close()
+        runs.append(run)
+    return runs
+
+
+def wandb_points(runs: list[dict]) -> dict[str, list[int]]:
+    tags: dict[str, list[int]] = {}
+    for run in runs:
+        for row in run["history"]:
+            for key in row:
+                if key != "_step":
+                    tags.setdefault(key, []).append(row["_step"])
+    return tags
+
+
+def test_wandb_offline_logs_the_run_and_resume_continues_it(wandb_home, tmp_path):
+    run_dir = tmp_path / "a2c-cartpole" / "2026-01-01_00-00-00-000002"
+    summary = train(compose_config(*RUN, "logger=[csv,wandb]", "wandb.mode=offline", "wandb.tags=[smoke]"), run_dir)
+    (run,) = offline_runs(run_dir)
+    assert run["name"] == "a2c-cartpole/2026-01-01_00-00-00-000002"
+    assert saved_state(run_dir) == {"wandb": {"run_id": run["id"]}}
+    assert run["config"]["algo"]["lr"] == 0.002 and run["config"]["model"]["hidden"] == [64, 64]
+    assert run["config"]["total_steps"] == 600 and "resume" not in run["config"]
+    assert wandb_points([run]) == points(run_dir)  # TensorBoard's tags at the env steps
+    for key in ("best_eval_return", "final_eval_return", "env_steps", "wall_seconds"):
+        assert run["summary"][key] == pytest.approx(summary[key])
+    assert run["summary"]["status"] == "completed"
+
+    stopped = resumed_copy(run_dir, tmp_path)
+    result = run_cli("train", f"resume={stopped}", RAISED)
+    assert result.returncode == 0, result.stderr
+    assert noise(result) == []  # no banner, no sync hint, no warning
+    first, second = offline_runs(stopped)  # W&B offline: one more file of the same run
+    assert first == run and second["id"] == run["id"]
+    assert second["config"]["total_steps"] == 1000
+    steps = [row["_step"] for row in first["history"] + second["history"]]
+    assert steps == sorted(set(steps))  # no step twice, in order
+    last = summary["env_steps"]
+    after = {k: [s for s in v if s > last] for k, v in points(stopped).items()}
+    assert wandb_points([second]) == {k: v for k, v in after.items() if v}
+    assert second["summary"]["env_steps"] == summary_of(stopped)["env_steps"]
+
+
+def test_wandb_that_cannot_start_is_one_warning_and_the_run_goes_on(wandb_home, tmp_path, caplog):
+    # Online with no API key: W&B refuses at once, without the network.
+    run_dir = tmp_path / "run"
+    summary = train(compose_config(*SMOKE, "total_steps=600", "logger=[csv,wandb]"), run_dir)
+    assert summary["status"] == "completed" and read_csv(run_dir / "metrics.csv")
+    warnings = [r.getMessage() for r in caplog.records if r.levelname == "WARNING"]
+    assert len(warnings) == 1 and warnings[0].startswith("logger wandb could not start"), warnings
+    assert "\n" not in warnings[0]
+
+
+# ---- choosing a logger -------------------------------------------------------------------------
+@pytest.mark.parametrize("name", ["mlflow", "wandb"])
+def test_a_tracker_that_is_not_installed_is_a_config_error(name, monkeypatch, tmp_path):
+    monkeypatch.setitem(sys.modules, name, None)  # its import now fails as if it were not installed
+    with pytest.raises(ConfigError) as caught:
+        train(compose_config(*SMOKE, "total_steps=600", f"logger=[csv,{name}]"), tmp_path / "run")
+    message = str(caught.value)
+    assert "\n" not in message and f"pip install 'rlgrad[{name}]'" in message
+    assert exit_code(caught.value) == 2
+    assert not (tmp_path / "run" / "metrics.csv").exists()
+
+
+def test_an_unknown_logger_is_refused():
+    result = run_cli("train", "logger=[csv,mlflw]")
+    assert result.returncode == 2 and "unknown logger 'mlflw'" in result.stderr

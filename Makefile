@@ -6,7 +6,7 @@ STAMP := $(VENV)/.installed-stamp
 EXTRAS := dev,box2d,report,video,export,sweep,fast,mlflow,wandb
 
 .DEFAULT_GOAL := help
-.PHONY: help setup train test test-fast smoke lint bench clean
+.PHONY: help setup train test test-fast smoke lint bench bench-compare clean
 
 help: ## list the targets
 	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  make %-10s %s\n", $$1, $$2}'
@@ -39,6 +39,12 @@ lint: setup ## ruff
 bench: setup ## time-to-solve and throughput benchmarks (minutes)
 	$(BIN)/python benchmarks/time_to_solve.py
 	$(BIN)/python benchmarks/scaling.py
+
+bench-compare: setup ## rlgrad vs Stable-Baselines3's A2C, side by side (several minutes)
+	# The bench extra (stable-baselines3) is for this target alone. torch==2.13.0 holds the CPU build:
+	# should SB3 ever ask for another torch, pip fails instead of pulling a multi-GB CUDA build.
+	$(BIN)/python -m pip install --quiet -e ".[bench]" torch==2.13.0
+	$(BIN)/python benchmarks/compare.py
 
 clean: ## remove outputs and caches (keeps .venv)
 	rm -rf outputs multirun .pytest_cache .ruff_cache

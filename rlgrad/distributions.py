@@ -2,7 +2,8 @@
 
 ``Discrete -> Categorical`` (softmax over the action axis, log-probabilities from ``log_softmax``
 so a zero probability cannot give ``-inf``); ``Box -> DiagGaussian`` (state-independent log-std).
-Both expose ``sample``, ``mode`` (argmax / mean), ``log_prob`` and ``entropy``, and match
+Both expose ``sample`` (from torch's global generator, or the one given), ``mode`` (argmax / mean),
+``log_prob`` and ``entropy``, and match
 ``torch.distributions`` (see tests) at a fraction of its per-call overhead on the rollout path.
 """
 
@@ -29,11 +30,11 @@ class Categorical:
     def probs(self) -> Tensor:
         return self.log_probs.exp()
 
-    def sample(self) -> Tensor:
+    def sample(self, generator: torch.Generator | None = None) -> Tensor:
         # Exponential-race sampling: argmax(p_i / E_i) with E_i ~ Exp(1) is distributed as p, and
         # costs a third of torch.multinomial on small batches.
         probs = self.probs
-        return (probs / torch.empty_like(probs).exponential_()).argmax(dim=-1)
+        return (probs / torch.empty_like(probs).exponential_(generator=generator)).argmax(dim=-1)
 
     def mode(self) -> Tensor:
         return self.log_probs.argmax(dim=-1)
@@ -50,8 +51,9 @@ class DiagGaussian:
         self.mean = mean
         self.log_std = log_std.expand_as(mean)
 
-    def sample(self) -> Tensor:
-        return self.mean + self.log_std.exp() * torch.randn_like(self.mean)
+    def sample(self, generator: torch.Generator | None = None) -> Tensor:
+        noise = torch.randn(self.mean.shape, generator=generator, dtype=self.mean.dtype, device=self.mean.device)
+        return self.mean + self.log_std.exp() * noise
 
     def mode(self) -> Tensor:
         return self.mean

@@ -44,6 +44,9 @@ class Evaluator:
         """``episodes`` episodes of ``policy``; envs ``i`` of the first round are reset with ``seed + i``."""
         returns: list[float] = []
         lengths: list[int] = []
+        # Sampled actions draw from a generator of the evaluation's own: training's stream (and so
+        # training itself) must not depend on whether or how often it is evaluated.
+        generator = None if deterministic else torch.Generator(device=self.device).manual_seed(seed)
         while len(returns) < self.episodes:
             obs, _ = self.envs.reset(seed=seed if not returns else None)
             active = np.ones(self.num_envs, dtype=bool)
@@ -51,7 +54,8 @@ class Evaluator:
             ep_length = np.zeros(self.num_envs, dtype=np.int64)
             with torch.inference_mode():
                 while active.any():
-                    actions = policy.act(torch.as_tensor(obs, dtype=torch.float32, device=self.device), deterministic)
+                    actions = policy.act(torch.as_tensor(obs, dtype=torch.float32, device=self.device), deterministic,
+                                         generator)
                     obs, reward, terminated, truncated, _ = self.envs.step(self.env_actions(actions))
                     ep_return += reward * active
                     ep_length += active

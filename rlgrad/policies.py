@@ -112,9 +112,10 @@ class PolicyNetwork(nn.Module):
         value = self._value(obs, features) if self.has_critic else None
         return dist, value
 
-    def act(self, obs: Tensor, deterministic: bool = False) -> Tensor:
+    def act(self, obs: Tensor, deterministic: bool = False, generator: torch.Generator | None = None) -> Tensor:
+        """``generator``: where sampled actions draw from (default torch's global one, training's)."""
         dist = self.actor.forward(run_mlp(self.trunk, self._observe(obs)))
-        return dist.mode() if deterministic else dist.sample()
+        return dist.mode() if deterministic else dist.sample(generator)
 
     def predict_values(self, obs: Tensor) -> Tensor:
         if not self.has_critic:

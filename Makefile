@@ -24,11 +24,15 @@ $(STAMP): pyproject.toml
 train: setup ## train the default A2C on CartPole-v1 until it is solved
 	$(BIN)/rlgrad train stop_return=solved
 
+# Two pytest workers (the machine's two cores); each takes whole modules, so a module's shared
+# fixture (a sweep, a pair of gloo workers) is built once.
+PYTEST := $(BIN)/python -m pytest -n 2 --dist loadscope
+
 test: setup ## run the whole test suite, slow learning checks included
-	$(BIN)/python -m pytest
+	$(PYTEST)
 
 test-fast: setup ## the test suite without the slow learning checks
-	$(BIN)/python -m pytest -m "not slow"
+	$(PYTEST) -m "not slow"
 
 smoke: setup ## a few-second run of every algorithm
 	for algo in reinforce a2c nstep da2c; do $(BIN)/rlgrad train algo=$$algo experiment=smoke || exit 1; done

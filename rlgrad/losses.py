@@ -7,6 +7,7 @@ next-step autoreset inserts one reset step per finished episode, which must not 
 
 from __future__ import annotations
 
+import torch
 from torch import Tensor
 
 
@@ -20,7 +21,6 @@ def masked_mean(x: Tensor, mask: Tensor | None) -> Tensor:
 def reinforce_loss(log_probs: Tensor, returns: Tensor, num_episodes: int) -> dict[str, Tensor]:
     """``-sum_t G_t * log pi(a_t|s_t)`` summed over each episode, averaged over episodes.
 
-    >>> import torch
     >>> reinforce_loss(torch.log(torch.tensor([0.5, 0.25])), torch.tensor([2.0, 1.0]), 1)["loss"]
     tensor(2.7726)
     """
@@ -42,9 +42,10 @@ def actor_critic_loss(
 
     ``loss = policy_loss + value_coef * value_loss - entropy_coef * entropy``.
     """
-    policy_loss = masked_mean(-log_probs * advantages.detach(), mask)
-    value_loss = masked_mean((returns.detach() - values) ** 2, mask)
-    mean_entropy = masked_mean(entropy, mask)
+    weights = mean_weights(mask, log_probs)  # once: every term below is a mean over the same rows
+    policy_loss = (-log_probs * advantages.detach() * weights).sum()
+    value_loss = ((returns.detach() - values) ** 2 * weights).sum()
+    mean_entropy = (entropy * weights).sum()
     loss = policy_loss + value_coef * value_loss - entropy_coef * mean_entropy
     return {
         "loss": loss,
@@ -55,10 +56,17 @@ def actor_critic_loss(
     }
 
 
+def mean_weights(mask: Tensor | None, like: Tensor) -> Tensor:
+    """Weights whose weighted sum is :func:`masked_mean`: ``mask / count`` (uniform without a mask)."""
+    if mask is None:
+        return torch.full_like(like, 1.0 / max(like.numel(), 1))
+    mask = mask.to(like.dtype)
+    return mask / mask.sum().clamp_min(1.0)
+
+
 def explained_variance(values: Tensor, returns: Tensor, mask: Tensor | None = None) -> Tensor:
     """``1 - Var[G - V] / Var[G]``: 1 is a perfect critic, 0 no better than a constant.
 
-    >>> import torch
     >>> explained_variance(torch.tensor([1.0, 2.0, 3.0]), torch.tensor([1.0, 2.0, 3.0]))
     tensor(1.)
     """

@@ -112,6 +112,13 @@ class PolicyNetwork(nn.Module):
         value = self._value(obs, features) if self.has_critic else None
         return dist, value
 
+    def evaluate_rollout(self, obs: Tensor, acting_rows: int):
+        """One forward for an update: ``(distribution of obs[:acting_rows], values of every obs)``,
+        the last rows being the observations an actor-critic bootstraps from."""
+        obs = self._observe(obs)
+        features = run_mlp(self.trunk, obs)
+        return self.actor.forward(features[:acting_rows]), self._value(obs, features)
+
     def act(self, obs: Tensor, deterministic: bool = False, generator: torch.Generator | None = None) -> Tensor:
         """``generator``: where sampled actions draw from (default torch's global one, training's)."""
         dist = self.actor.forward(run_mlp(self.trunk, self._observe(obs)))

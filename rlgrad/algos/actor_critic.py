@@ -57,13 +57,13 @@ class ActorCritic:
 
     def losses(self, batch: Rollout) -> dict[str, torch.Tensor]:
         T, N = batch.rewards.shape
-        dist, values = self.policy(batch.obs[:T].flatten(0, 1))
-        values = values.view(T, N)
+        # One forward over obs[0..T]: the policy of the T acting rows, V of all T + 1 (V(obs[T]) bootstraps).
+        dist, all_values = self.policy.evaluate_rollout(batch.obs.flatten(0, 1), T * N)
+        all_values = all_values.view(T + 1, N)
+        values = all_values[:T]
         log_probs = dist.log_prob(batch.actions.flatten(0, 1)).view(T, N)
         entropy = dist.entropy().view(T, N)
-        with torch.no_grad():
-            last_values = self.policy.predict_values(batch.obs[T])
-        next_values = torch.cat([values[1:].detach(), last_values.unsqueeze(0)])
+        next_values = all_values[1:].detach()
         advantages, targets = returns.gae(
             self.learning_rewards(batch), values.detach(), next_values, batch.terminated, batch.done,
             self.cfg.gamma, self.cfg.gae_lambda,

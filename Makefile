@@ -6,7 +6,7 @@ STAMP := $(VENV)/.installed-stamp
 EXTRAS := dev,box2d,report,video,export,sweep,fast,mlflow,wandb
 
 .DEFAULT_GOAL := help
-.PHONY: help setup train test test-fast smoke lint bench bench-compare clean
+.PHONY: help setup train test test-fast smoke lint bench bench-compare bench-zoo clean
 
 help: ## list the targets
 	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  make %-10s %s\n", $$1, $$2}'
@@ -36,13 +36,18 @@ test-fast: setup ## the test suite without the slow learning checks
 
 smoke: setup ## a few-second run of every algorithm
 	for algo in reinforce a2c nstep da2c; do $(BIN)/rlgrad train algo=$$algo experiment=smoke || exit 1; done
+	$(BIN)/rlgrad train algo=reinforce parallel=async experiment=smoke
 
 lint: setup ## ruff
-	$(BIN)/ruff check rlgrad tests benchmarks
+	$(BIN)/ruff check rlgrad tests benchmarks hydra_plugins
 
-bench: setup ## time-to-solve and throughput benchmarks (minutes)
+bench: setup ## time-to-solve, parallel scaling and start-up benchmarks (minutes)
 	$(BIN)/python benchmarks/time_to_solve.py
 	$(BIN)/python benchmarks/scaling.py
+	$(BIN)/python benchmarks/startup.py
+
+bench-zoo: setup ## rlgrad's presets vs rl-baselines3-zoo's A2C table (about an hour; writes benchmarks/results/)
+	$(BIN)/python benchmarks/zoo.py
 
 bench-compare: setup ## rlgrad vs Stable-Baselines3's A2C, side by side (several minutes)
 	# The bench extra (stable-baselines3) is for this target alone. torch==2.13.0 holds the CPU build:

@@ -45,6 +45,7 @@ def test_optuna_search_on_the_joblib_launcher_ends_with_optimization_results(tmp
                      f"hydra.sweep.dir={sweep}", timeout=240)
     assert result.returncode == 0, result.stderr[-2000:]
     assert "Joblib.Parallel(n_jobs=2" in result.stdout + result.stderr
+    assert "\x1b[" not in result.stdout + result.stderr  # piped: Optuna's log lines come without colour codes
     trials = summaries(sweep)
     assert sorted(trials) == ["0", "1", "2"]
     assert all(s["status"] == "completed" and s["env_steps"] >= 1500 for s in trials.values())

@@ -23,21 +23,29 @@ _HALF_LOG_2PI = 0.5 * math.log(2 * math.pi)
 
 class Categorical:
     def __init__(self, logits: Tensor):
-        # Normalize over the action axis (the last one), never over the batch.
-        self.log_probs = torch.log_softmax(logits, dim=-1)
+        self.logits = logits
+        self._log_probs: Tensor | None = None  # made when first asked for: acting needs none
+
+    @property
+    def log_probs(self) -> Tensor:
+        if self._log_probs is None:
+            # Normalize over the action axis (the last one), never over the batch.
+            self._log_probs = torch.log_softmax(self.logits, dim=-1)
+        return self._log_probs
 
     @property
     def probs(self) -> Tensor:
         return self.log_probs.exp()
 
     def sample(self, generator: torch.Generator | None = None) -> Tensor:
-        # Exponential-race sampling: argmax(p_i / E_i) with E_i ~ Exp(1) is distributed as p, and
-        # costs a third of torch.multinomial on small batches.
-        probs = self.probs
-        return (probs / torch.empty_like(probs).exponential_(generator=generator)).argmax(dim=-1)
+        # Exponential-race sampling: argmax(p_i / E_i) with E_i ~ Exp(1) is distributed as p (a
+        # third of torch.multinomial's cost on small batches). Taken on the logits, as
+        # argmax(logits_i - log E_i), it is the same sample and needs no softmax at all.
+        noise = torch.empty_like(self.logits).exponential_(generator=generator)
+        return (self.logits - noise.log_()).argmax(dim=-1)
 
     def mode(self) -> Tensor:
-        return self.log_probs.argmax(dim=-1)
+        return self.logits.argmax(dim=-1)
 
     def log_prob(self, actions: Tensor) -> Tensor:
         return self.log_probs.gather(-1, actions.long().unsqueeze(-1)).squeeze(-1)

@@ -51,7 +51,6 @@ class Learner:
         self.world = world or LocalWorld()
         self.rank = rank
         self.workers = self.world.size
-        self.parameters = list(self.policy.parameters())
         base_lr = optimizer.lr
         self.lr_at = lr_at or (lambda step: base_lr)
         self.stats_lock = stats_lock or contextlib.nullcontext()
@@ -74,8 +73,8 @@ class Learner:
         data = algorithm.statistics(batch)  # for the normalization statistics, added after the step
         names = sorted(data)
         packed = [moments(data[name]) for name in names]
-        stats, summed = self.world.exchange(self.parameters, local, torch.cat(packed) if packed else None)
-        grad_norm = torch.nn.utils.clip_grad_norm_(self.parameters, self.max_norm, foreach=True)
+        stats, summed = self.world.exchange(self.optimizer.grad, local, torch.cat(packed) if packed else None)
+        grad_norm = self.optimizer.clip_grad_norm(self.max_norm)
         values = {"loss": float(loss.detach()), **{k: float(v) for k, v in terms.items()}, "grad_norm": float(grad_norm),
                   "lr": self.optimizer.lr}
         check_finite(values, f"at step {at_step}" + (f" in worker {self.rank}" if self.rank else ""))

@@ -1,13 +1,20 @@
-"""Adam and RMSprop as small classes over torch's functional kernels.
+"""Adam and RMSprop for small policies: torch.optim's arithmetic over one flat gradient buffer.
 
-``torch.optim.adam.adam`` and ``torch.optim.rmsprop.rmsprop`` are the functions that
-``torch.optim.Adam`` / ``RMSprop`` call in ``step()``; the classes themselves import
-``torch._dynamo`` when built (about a second of start-up). Calling the kernels directly gives the
-same arithmetic, bit for bit (tests compare with ``torch.optim``), with no compiler import.
+Two reasons for a class of our own:
 
-The state is created at once (zeros, step 0: what the first lazy step of ``torch.optim`` creates),
-so it can be moved to shared memory for Hogwild workers before any step, and ``state_dict()``
-has torch's layout, so a checkpoint loads into either.
+- ``torch.optim.Adam`` / ``RMSprop`` import ``torch._dynamo`` when built (about a second of
+  start-up, for every run and every sweep job); the arithmetic itself needs none of it.
+- A policy of a few thousand parameters in ten tensors spends more time in per-tensor Python and
+  kernel overhead than in arithmetic. Here every parameter's ``.grad`` is a view into ONE buffer
+  (backward accumulates into it in place), so the norm, the clipping, the exchange between workers
+  and the optimizer's moving averages are a handful of operations on one vector.
+
+The update is ``torch.optim``'s, element for element (``_multi_tensor_adam`` / ``_rmsprop``: the
+same operations in the same order), and ``tests/test_layout.py`` checks it against ``torch.optim``
+bit for bit. ``state_dict()`` has torch's layout, so a checkpoint loads into either. The state is
+made at once (zeros, step 0: what the first lazy step of ``torch.optim`` makes), so a Hogwild run
+can move it to shared memory before any step; a worker given such ``state`` (per-parameter
+tensors) steps them with torch's functional foreach kernels instead.
 """
 
 from __future__ import annotations
@@ -22,11 +29,16 @@ ADAM = {"betas": (0.9, 0.999), "eps": 1e-8}
 BUFFERS = {"adam": ("exp_avg", "exp_avg_sq"), "rmsprop": ("square_avg",)}
 
 
-class Optimizer:
-    """``kind`` adam | rmsprop over ``params``; foreach kernels (one batched op per step).
+def _views(flat: Tensor, like: list[Tensor]) -> list[Tensor]:
+    """``flat`` cut into views shaped as ``like``."""
+    return [part.view_as(p) for part, p in zip(flat.split([p.numel() for p in like]), like, strict=True)]
 
-    ``state``: per-parameter state dicts to use instead of fresh ones, for example the
-    shared-memory tensors of a Hogwild run (steps then update them in place).
+
+class Optimizer:
+    """``kind`` adam | rmsprop over ``params``; every gradient lives in ``self.grad``.
+
+    ``state``: per-parameter state dicts to use instead of the optimizer's own flat buffers (the
+    shared-memory tensors of a Hogwild run: steps then update them in place).
     """
 
     def __init__(self, params, kind: str, lr: float, state: list[dict[str, Tensor]] | None = None):
@@ -36,37 +48,75 @@ class Optimizer:
         self.kind = kind
         self.lr = float(lr)
         self.hyper = dict(ADAM if kind == "adam" else RMSPROP)
-        if state is None:
-            state = [{"step": torch.zeros((), dtype=torch.float32),
-                      **{name: torch.zeros_like(p, memory_format=torch.preserve_format) for name in BUFFERS[kind]}}
-                     for p in self.params]
+        first = self.params[0]
+        total = sum(p.numel() for p in self.params)
+        self.grad = torch.zeros(total, dtype=first.dtype, device=first.device)
+        self.grad_views = _views(self.grad, self.params)
+        self.flat: dict[str, Tensor] | None = None
+        if state is None:  # our own state: flat buffers, with per-parameter views for the state dict
+            self.flat = {name: torch.zeros_like(self.grad) for name in BUFFERS[kind]}
+            self.scratch = torch.zeros_like(self.grad)
+            self.scratch_views = _views(self.scratch, self.params)
+            views = {name: _views(buffer, self.params) for name, buffer in self.flat.items()}
+            self.flat_views = views
+            state = [{"step": torch.zeros((), dtype=torch.float32), **{name: views[name][i] for name in views}}
+                     for i in range(len(self.params))]
         if len(state) != len(self.params):
             raise ValueError(f"{len(state)} state entries for {len(self.params)} parameters")
         self.state = state
+        self.steps = [entry["step"] for entry in state]
+        self.attach_grads()
+
+    def attach_grads(self) -> None:
+        """Make every parameter's ``.grad`` its view of ``self.grad`` (backward adds into it)."""
+        for p, view in zip(self.params, self.grad_views, strict=True):
+            if p.grad is not view:
+                p.grad = view
 
     def zero_grad(self, set_to_none: bool = True) -> None:
-        for p in self.params:
-            if set_to_none:
-                p.grad = None
-            elif p.grad is not None:
-                p.grad.zero_()
+        """Zero the one gradient buffer (``set_to_none`` is accepted for torch.optim's signature:
+        the gradients stay views of the buffer)."""
+        self.grad.zero_()
+        self.attach_grads()
+
+    def clip_grad_norm(self, max_norm: float) -> Tensor:
+        """Scale the gradient down to ``max_norm`` when it is longer (``math.inf``: never); returns
+        its norm before clipping, as ``torch.nn.utils.clip_grad_norm_`` does."""
+        norm = torch.linalg.vector_norm(self.grad)
+        if max_norm != float("inf"):
+            self.grad.mul_(torch.clamp(max_norm / (norm + 1e-6), max=1.0))
+        return norm
 
     @torch.no_grad()
     def step(self) -> None:
-        live = [i for i, p in enumerate(self.params) if p.grad is not None]
-        if not live:
+        if self.flat is None:
+            self._step_shared()
             return
-        params = [self.params[i] for i in live]
-        grads = [p.grad for p in params]
-        steps = [self.state[i]["step"] for i in live]
+        torch._foreach_add_(self.steps, 1.0)
+        g = self.grad
+        if self.kind == "rmsprop":
+            square_avg = self.flat["square_avg"]
+            square_avg.mul_(self.hyper["alpha"]).addcmul_(g, g, value=1 - self.hyper["alpha"])
+            torch.sqrt(square_avg, out=self.scratch).add_(self.hyper["eps"])
+            torch._foreach_addcdiv_(self.params, self.grad_views, self.scratch_views, value=-self.lr)
+            return
+        beta1, beta2 = self.hyper["betas"]
+        self.flat["exp_avg"].lerp_(g, 1 - beta1)
+        self.flat["exp_avg_sq"].mul_(beta2).addcmul_(g, g, value=1 - beta2)
+        step = float(self.steps[0])
+        step_size = (self.lr / (1 - beta1 ** step)) * -1
+        torch.sqrt(self.flat["exp_avg_sq"], out=self.scratch).div_((1 - beta2 ** step) ** 0.5).add_(self.hyper["eps"])
+        torch._foreach_addcdiv_(self.params, self.flat_views["exp_avg"], self.scratch_views, value=step_size)
+
+    def _step_shared(self) -> None:
+        """Per-parameter state (a Hogwild run's shared tensors): torch's functional foreach kernels."""
         if self.kind == "adam":
             beta1, beta2 = self.hyper["betas"]
-            adam.adam(params, grads, [self.state[i]["exp_avg"] for i in live],
-                      [self.state[i]["exp_avg_sq"] for i in live], [], steps, foreach=True,
-                      amsgrad=False, beta1=beta1, beta2=beta2, lr=self.lr, weight_decay=0.0,
-                      eps=self.hyper["eps"], maximize=False)
+            adam.adam(self.params, self.grad_views, [s["exp_avg"] for s in self.state],
+                      [s["exp_avg_sq"] for s in self.state], [], self.steps, foreach=True, amsgrad=False,
+                      beta1=beta1, beta2=beta2, lr=self.lr, weight_decay=0.0, eps=self.hyper["eps"], maximize=False)
         else:
-            rmsprop.rmsprop(params, grads, [self.state[i]["square_avg"] for i in live], [], [], steps,
+            rmsprop.rmsprop(self.params, self.grad_views, [s["square_avg"] for s in self.state], [], [], self.steps,
                             foreach=True, lr=self.lr, alpha=self.hyper["alpha"], eps=self.hyper["eps"],
                             weight_decay=0.0, momentum=0.0, centered=False)
 
@@ -109,4 +159,3 @@ def lr_schedule(kind: str, lr: float, total_steps: int):
     if kind == "linear":
         return lambda step: lr * max(0.0, 1.0 - step / total_steps)
     return lambda step: lr
-

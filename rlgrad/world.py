@@ -23,7 +23,7 @@ class World(Protocol):
 
     def exchange(self, params: list[torch.Tensor], local: UpdateStats,
                  summed: torch.Tensor | None = None) -> tuple[UpdateStats, torch.Tensor | None]:
-        """Average ``params``' gradients in place; return ``local`` with the world's total steps,
+        """Average the flat gradient ``grad`` in place; return ``local`` with the world's total steps,
         every rank's episodes and ``stop`` true if any rank asked to stop (the loss terms stay
         this rank's), and ``summed`` (float64) summed over the ranks (normalization moments)."""
 
@@ -36,7 +36,7 @@ class LocalWorld:
     size = 1
     is_main = True
 
-    def exchange(self, params: list[torch.Tensor], local: UpdateStats,
+    def exchange(self, grad: torch.Tensor, local: UpdateStats,
                  summed: torch.Tensor | None = None) -> tuple[UpdateStats, torch.Tensor | None]:
         return local, summed
 

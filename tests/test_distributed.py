@@ -156,16 +156,16 @@ def _gloo_worker(rank, nprocs, link, port, train_config, run_dir, update_configs
     mine = envs_slice(batch, rank * half, (rank + 1) * half)
     out["update"] = {name: tuple(t.numpy() for t in one_update(cfg, mine, world)) for name, cfg in update_configs.items()}
     # 3. the packed exchange; rank 1 finishes more episodes than one collective carries
-    params = [torch.nn.Parameter(torch.zeros(3))]
-    params[0].grad = torch.full((3,), float(rank + 1))
+    grad = torch.full((3,), float(rank + 1))
     episodes = 3 if rank == 0 else 45
     local = UpdateStats(steps=7 + rank, updates=1, returns=[float(100 * rank + i) + 0.25 for i in range(episodes)],
                         lengths=[10 * rank + i for i in range(episodes)], workers=[rank] * episodes,
                         terms={"loss": float(rank)}, stop=rank == 1)
-    exchanged, summed = world.exchange(params, local, torch.tensor([rank + 1.0, 10.0 * rank], dtype=torch.float64))
-    quiet, nothing = world.exchange(params, UpdateStats(steps=5, updates=1))
+    exchanged, summed = world.exchange(grad, local, torch.tensor([rank + 1.0, 10.0 * rank], dtype=torch.float64))
+    out["grad"] = grad.tolist()
+    quiet, nothing = world.exchange(grad, UpdateStats(steps=5, updates=1))
     out["ops"] = {
-        "exchanged": exchanged.to_dict(), "grad": params[0].grad.tolist(), "quiet": quiet.to_dict(),
+        "exchanged": exchanged.to_dict(), "grad": out.pop("grad"), "quiet": quiet.to_dict(),
         "summed": summed.tolist(), "nothing": nothing,
         "broadcast": (world.broadcast_flag(rank == 1), world.broadcast_flag(rank == 0)),
     }

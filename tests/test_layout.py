@@ -110,22 +110,25 @@ def test_no_subclass_overrides_a_private_method():
     assert not offenders, offenders
 
 
+@pytest.mark.parametrize("shared", [False, True])
 @pytest.mark.parametrize("kind", ["adam", "rmsprop"])
-def test_optimizer_kernels_match_torch_optim_bit_for_bit(kind):
+def test_the_optimizer_is_torch_optim_bit_for_bit(kind, shared):
+    # Its own flat state, and (shared=True) the per-parameter state a Hogwild worker is given.
     torch.manual_seed(0)
     ours = [torch.nn.Parameter(torch.randn(5, 3)), torch.nn.Parameter(torch.randn(3))]
     theirs = [torch.nn.Parameter(p.detach().clone()) for p in ours]
-    ours_opt = Optimizer(ours, kind, lr=1e-2)
+    state = Optimizer([torch.nn.Parameter(p.detach().clone()) for p in ours], kind, lr=1e-2).state if shared else None
+    ours_opt = Optimizer(ours, kind, lr=1e-2, state=state)
     torch_cls = torch.optim.Adam if kind == "adam" else torch.optim.RMSprop
     extra = {} if kind == "adam" else {"alpha": 0.99, "eps": 1e-5}
     theirs_opt = torch_cls(theirs, lr=1e-2, foreach=True, **extra)
-    for step in range(5):
-        grads = [torch.randn_like(p) for p in ours]
-        if step == 2:
-            grads[1] = None  # a parameter without a gradient is skipped, its step count not advanced
-        for params in (ours, theirs):
-            for p, g in zip(params, grads, strict=True):
-                p.grad = None if g is None else g.clone()
+    for _ in range(6):
+        ours_opt.zero_grad()
+        for view, p in zip(ours_opt.grad_views, theirs, strict=True):
+            g = torch.randn_like(p)
+            view.copy_(g)
+            p.grad = g.clone()
+        assert all(p.grad is v for p, v in zip(ours, ours_opt.grad_views, strict=True))  # views of one buffer
         ours_opt.step()
         theirs_opt.step()
         for a, b in zip(ours, theirs, strict=True):
@@ -140,6 +143,20 @@ def test_optimizer_kernels_match_torch_optim_bit_for_bit(kind):
     for entry, theirs_state in zip(back.state, theirs_opt.state.values(), strict=True):
         for name, value in theirs_state.items():
             assert torch.equal(entry[name], value)
+
+
+def test_backward_accumulates_into_the_one_gradient_buffer_and_clipping_scales_it():
+    layer = torch.nn.Linear(4, 3)
+    optimizer = Optimizer(layer.parameters(), "rmsprop", lr=1e-3)
+    x = torch.randn(8, 4)
+    optimizer.zero_grad()
+    layer(x).pow(2).sum().backward()
+    expected = torch.cat([g.flatten() for g in torch.autograd.grad(layer(x).pow(2).sum(), list(layer.parameters()))])
+    torch.testing.assert_close(optimizer.grad, expected)
+    norm = optimizer.clip_grad_norm(0.5)
+    torch.testing.assert_close(norm, expected.norm())
+    torch.testing.assert_close(optimizer.grad.norm(), torch.tensor(0.5), rtol=1e-5, atol=0)
+    assert optimizer.clip_grad_norm(float("inf")) == pytest.approx(0.5, rel=1e-5)  # inf: measured, not clipped
 
 
 def test_import_rlgrad_registers_the_builtin_envs():

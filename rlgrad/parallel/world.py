@@ -1,7 +1,6 @@
 """The world of a sync run on ``torch.distributed``: one collective per update.
 
-Every replica runs the same graph, so the same parameters have gradients on every rank and their
-flat layouts agree. An update's exchange packs everything the ranks share into ONE float64
+Every replica has the same parameters, so their flat gradient buffers (``rlgrad.optim``) agree. An update's exchange packs everything the ranks share into ONE float64
 vector and one ``all_reduce`` (sum)::
 
     [ gradients (P values) | moments (M values) | rank 0's block | rank 1's block | ... ]
@@ -55,11 +54,9 @@ class TorchWorld:
             raise PeerLost(f"{what} failed on worker {self.rank}: another worker stopped or is unreachable "
                            f"({first[:200]})") from exc
 
-    def exchange(self, params: list[torch.Tensor], local: UpdateStats,
+    def exchange(self, grad: torch.Tensor, local: UpdateStats,
                  summed: torch.Tensor | None = None) -> tuple[UpdateStats, torch.Tensor | None]:
-        grads = [p.grad for p in params if p.grad is not None]
-        sizes = [g.numel() for g in grads]
-        n_grads = sum(sizes)
+        n_grads = grad.numel()
         n_moments = 0 if summed is None else summed.numel()
         total = n_grads + n_moments
         cap = EPISODES_PER_EXCHANGE
@@ -72,17 +69,13 @@ class TorchWorld:
             block[HEADER:HEADER + first] = torch.tensor(local.returns[:first], dtype=torch.float64)
             block[HEADER + cap:HEADER + cap + first] = torch.tensor(local.lengths[:first], dtype=torch.float64)
         buffer = torch.zeros(total + self.size * width, dtype=torch.float64, device=self.device)
-        if grads:
-            buffer[:n_grads] = torch.cat([g.reshape(-1) for g in grads])
+        buffer[:n_grads] = grad
         if n_moments:
             buffer[n_grads:total] = summed.to(self.device, torch.float64)
         start = total + self.rank * width
         buffer[start:start + width] = block.to(self.device)
         self._collective("update all_reduce", dist.all_reduce, buffer)
-        if grads:
-            averaged = (buffer[:n_grads] / self.size).to(grads[0].dtype)
-            for g, part in zip(grads, torch.split(averaged, sizes), strict=True):
-                g.copy_(part.view_as(g))
+        grad.copy_(buffer[:n_grads] / self.size)
         blocks = buffer[total:].view(self.size, width).cpu()
         counts = [int(n) for n in blocks[:, 1].tolist()]
         returns = [blocks[r, HEADER:HEADER + min(n, cap)].tolist() for r, n in enumerate(counts)]

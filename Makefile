@@ -46,7 +46,7 @@ bench: setup ## time-to-solve, parallel scaling and start-up benchmarks (minutes
 	$(BIN)/python benchmarks/scaling.py
 	$(BIN)/python benchmarks/startup.py
 
-bench-zoo: setup ## rlgrad's presets vs rl-baselines3-zoo's A2C table (about an hour; writes benchmarks/results/)
+bench-zoo: setup ## rlgrad's presets vs rl-baselines3-zoo's A2C table (about 12 minutes; writes benchmarks/results/)
 	$(BIN)/python benchmarks/zoo.py
 
 bench-compare: setup ## rlgrad vs Stable-Baselines3's A2C, side by side (several minutes)

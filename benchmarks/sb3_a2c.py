@@ -31,7 +31,7 @@ ZOO = {
     "LunarLander-v3": {"n_envs": 8, "n_timesteps": 200_000, "normalize": False,
                        "kwargs": {"gamma": 0.995, "n_steps": 5, "learning_rate": "lin_0.00083", "ent_coef": 0.00001}},
 }
-EVAL_SEED_OFFSET = 1_000_003  # the eval envs' seeds, apart from the training envs' (as rlgrad does)
+EVAL_SEED_OFFSET = 1_000_003  # the eval envs' seeds, apart from the training envs'
 
 
 def linear_schedule(initial: float):

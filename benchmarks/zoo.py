@@ -11,8 +11,9 @@ Writes ``benchmarks/results/zoo.md`` (the table), ``zoo.json`` (every run's numb
 ``zoo_<env>.png`` per env (the evaluation return over env steps, mean over seeds with a 95 %
 bootstrap band, every seed as a thin line).
 
-    python benchmarks/zoo.py                          # every env, 5 seeds (about an hour on 2 cores)
+    python benchmarks/zoo.py                          # every env, 5 seeds (about 12 minutes on 2 cores)
     python benchmarks/zoo.py --envs lunarlander --seeds 3 algo.lr=1e-3   # extra Hydra overrides
+    python benchmarks/zoo.py --replot                 # table and plots again from results/zoo.json
 """
 
 from __future__ import annotations
@@ -91,8 +92,14 @@ def plot(env: str, runs: list[dict], path: Path) -> None:
     from matplotlib.figure import Figure
 
     curves = [(np.asarray(r["steps"], float), np.asarray(r["returns"], float)) for r in runs]
-    grid = common_grid(curves)
-    samples = np.stack([interpolate_curve(s, v, grid) for s, v in curves])
+    if len({len(s) for s, _ in curves}) == 1:
+        # Every run evaluated at the same nominal steps (a few autoreset steps apart): align them
+        # by evaluation, so the last point is exactly the table's final evaluation of every seed.
+        grid = np.median(np.stack([s for s, _ in curves]), axis=0)
+        samples = np.stack([v for _, v in curves])
+    else:
+        grid = common_grid(curves)
+        samples = np.stack([interpolate_curve(s, v, grid, hold_last=True) for s, v in curves])
     low, high = bootstrap_band(samples)
     fig = Figure(figsize=(7, 4.2), dpi=110)
     ax = fig.subplots()
@@ -137,7 +144,15 @@ def main() -> None:
     parser.add_argument("--first-seed", type=int, default=0)
     parser.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results")
     parser.add_argument("overrides", nargs="*", help="extra Hydra overrides for every run")
+    parser.add_argument("--replot", action="store_true", help="rewrite zoo.md and the plots from zoo.json, no training")
     args = parser.parse_args()
+    if args.replot:
+        saved = json.loads((args.out / "zoo.json").read_text())
+        for row in saved["rows"]:
+            plot(row["env"], [r for r in saved["runs"] if r["env"] == row["env"]], args.out / f"zoo_{row['env']}.png")
+        (args.out / "zoo.md").write_text(markdown(saved["rows"], saved["machine"]))
+        print(markdown(saved["rows"], saved["machine"]))
+        return
     import os
     import platform
 

@@ -4,9 +4,10 @@ Every process of a run builds through here, so a single process, each sync rank 
 worker get their parts (and their seeds) the same way.
 
 Seeds: every process seeds python, numpy and torch with ``seed`` before building the policy, so
-every replica starts from the same weights; env ``i`` of rank ``r`` is seeded ``seed + r * N + i``
-(N envs per rank); rank ``r > 0`` then samples its actions from its own stream
-(:func:`rank_seed`); evaluation ``k`` reseeds its envs from :func:`eval_seed`.
+every replica starts from the same weights; env ``i`` of rank ``r`` is seeded ``base + r * N + i``
+(N envs per rank, ``base`` mixed from the seed by :func:`env_seed`); rank ``r > 0`` then samples
+its actions from its own stream (:func:`rank_seed`); evaluation ``k`` reseeds its envs from
+:func:`eval_seed`, mixed from the seed and ``k``.
 """
 
 from __future__ import annotations
@@ -26,8 +27,18 @@ from rlgrad.optim import Optimizer, lr_schedule
 from rlgrad.policies import PolicyNetwork
 from rlgrad.rollout import Collector
 
-SEED_STRIDE = 7919  # a prime: the streams of ranks and evaluations never meet for small seeds
-EVAL_SEED_OFFSET = 1_000_003  # evaluation episodes apart from the training envs' seeds
+SEED_STRIDE = 7919  # a prime: the action streams of ranks never meet for small seeds
+ENV_STREAM, EVAL_STREAM = 1, 2  # the two derived seed streams, apart from each other
+
+
+def _derived_seed(*words: int) -> int:
+    """A seed mixed from ``words``, so runs with seeds 0, 1, 2 ... get unrelated env seeds.
+
+    30 bits leave room for the rank and env offsets within int32 (envpool's seed type).
+    ``seed + i`` alone would give run seed 1's env 0 the start states of seed 0's env 1, so
+    adjacent seeds would train (and be evaluated) on mostly the same episodes.
+    """
+    return int(np.random.SeedSequence([int(w) for w in words]).generate_state(1)[0] >> 2)
 
 
 def resolve_device(name: str) -> torch.device:
@@ -51,12 +62,12 @@ def rank_seed(seed: int, rank: int) -> int:
 
 def env_seed(seed: int, rank: int, num_envs: int) -> int:
     """The seed of rank ``rank``'s first env; its env ``i`` gets this plus ``i``."""
-    return seed + rank * num_envs
+    return _derived_seed(ENV_STREAM, seed) + rank * num_envs
 
 
 def eval_seed(seed: int, index: int) -> int:
     """The seed of evaluation number ``index`` (its env ``i`` gets this plus ``i``)."""
-    return seed + EVAL_SEED_OFFSET + SEED_STRIDE * index
+    return _derived_seed(EVAL_STREAM, seed, index)
 
 
 def build_optimizer(cfg: AlgoConfig, params, state=None) -> Optimizer:

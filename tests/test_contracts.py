@@ -614,4 +614,19 @@ def test_env_seeds_follow_the_seed():
         agent.close()
     assert torch.equal(obs[3][0], obs[3][1])
     assert not torch.equal(obs[3][0], obs[4][0])
-    assert not torch.equal(obs[3][0][0], obs[3][0][1])  # env i is seeded seed + i
+    assert not torch.equal(obs[3][0][0], obs[3][0][1])  # env i is seeded base + i
+    # Adjacent run seeds share no start states (seed + i would give seed 4's env 0 = seed 3's env 1).
+    assert not torch.equal(obs[3][0][1], obs[4][0][0])
+
+
+def test_seed_streams_of_nearby_runs_never_overlap():
+    from rlgrad.build import env_seed, eval_seed
+
+    episodes, envs, ranks = 20, 16, 4
+    used = set()
+    for seed in range(20):
+        streams = [range(env_seed(seed, r, envs), env_seed(seed, r, envs) + envs) for r in range(ranks)]
+        streams += [range(eval_seed(seed, k), eval_seed(seed, k) + episodes) for k in range(20)]
+        for stream in streams:
+            assert used.isdisjoint(stream) and max(stream) < 2**31
+            used.update(stream)

@@ -66,6 +66,7 @@ def test_actor_critic_solves_cartpole(tmp_path, overrides):
 @pytest.mark.slow
 def test_a2c_gaussian_policy_improves_on_pendulum(tmp_path):
     # Random actions score about -1,200 on Pendulum-v1.
-    summary = train(compose_config("experiment=a2c_pendulum", "total_steps=100000", "eval.every_steps=50000",
+    # experiment=a2c_pendulum's own 200k steps (-518, -381 and -650 on seeds 0-2 when written).
+    summary = train(compose_config("experiment=a2c_pendulum", "eval.every_steps=50000",
                                    "eval.episodes=5", "progress=none", "seed=0"), tmp_path)
     assert summary["best_eval_return"] > -800, summary

@@ -122,8 +122,10 @@ def metric_rows(run_dir: Path) -> int:
     return len(path.read_text().splitlines()) - 1 if path.exists() else 0
 
 
+# A constant learning rate: the reference run below has the resumed run's final total_steps from
+# the start, and a linear schedule follows total_steps (its resume: tests/test_normalization.py).
 LONG_RUN = ("total_steps=400000", "log_every_steps=500", "eval.every_steps=20000", "eval.episodes=2",
-            "checkpoint.every_steps=0", "seed=11")
+            "checkpoint.every_steps=0", "seed=11", "algo.lr_schedule=constant")
 
 
 @pytest.mark.parametrize("signum, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])

@@ -117,7 +117,8 @@ def test_mlflow_logs_the_run_and_resume_continues_it(mlflow_db, mlflow_env, tmp_
         assert [p for p in values if p[0] <= last] == logged[key]  # what it had is untouched
     after = {k: [s for s in v if s > last] for k, v in points(stopped).items()}
     assert {k: [s for s, _ in v if s > last] for k, v in resumed.items() if k in after} == after
-    assert resumed["env_steps"][-1] == (summary_of(stopped)["env_steps"], 1001)
+    final_steps = summary_of(stopped)["env_steps"]
+    assert final_steps >= 1000 and resumed["env_steps"][-1] == (final_steps, final_steps)
 
 
 def test_unreachable_mlflow_is_one_warning_and_the_run_goes_on(mlflow_env, tmp_path):

@@ -1,6 +1,6 @@
 # @package _global_
-# A2C with a Gaussian policy on Pendulum-v1: a shorter horizon (gamma 0.9) and longer rollouts
-# than CartPole's defaults. 200k steps take about 20 s on 2 cores (README "Benchmarks").
+# A shorter A2C run on Pendulum-v1: env=pendulum's preset (normalization, linear lr) with the
+# first version's 8 envs x 8 steps and 200k steps, about 14 s on 2 cores (README "Environments").
 defaults:
   - override /env: pendulum
   - override /algo: a2c

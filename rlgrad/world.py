@@ -1,10 +1,10 @@
 """The processes of a run, as the learner and the trainer see them: a *world* of ``size`` ranks.
 
 Two operations cross processes: :meth:`exchange` (once per update: average the gradients, total
-the env steps, gather the finished episodes, agree on a stop, add up normalization moments) and :meth:`broadcast_flag` (rank
-0's decision after an evaluation). :class:`LocalWorld` is one process; the torch.distributed
-world of parallel runs (``rlgrad.parallel.world.TorchWorld``) packs an exchange into one
-collective.
+the env steps, gather the finished episodes, agree on a stop, add up normalization moments) and
+:meth:`broadcast_flag` (rank 0's decision after an evaluation). :class:`LocalWorld` is one
+process; the world of sync runs (``rlgrad.parallel.world.SyncWorld``) packs an exchange into one
+sum over the ranks (torch.distributed's, or shared memory's on one machine).
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ class World(Protocol):
     size: int
     is_main: bool
 
-    def exchange(self, params: list[torch.Tensor], local: UpdateStats,
+    def exchange(self, grad: torch.Tensor, local: UpdateStats,
                  summed: torch.Tensor | None = None) -> tuple[UpdateStats, torch.Tensor | None]:
         """Average the flat gradient ``grad`` in place; return ``local`` with the world's total steps,
         every rank's episodes and ``stop`` true if any rank asked to stop (the loss terms stay

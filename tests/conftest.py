@@ -35,6 +35,23 @@ def start_cli(*args: str, cwd: Path | None = None, env: dict | None = None) -> s
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
+def run_main(capsys, *args: str) -> subprocess.CompletedProcess:
+    """``rlgrad ARGS`` in this process: the CLI's whole path (Hydra, the exit code, the one-line
+    errors) without a Python start-up and ``import torch`` (about 1.5 s per call). Returns what
+    :func:`run_cli` returns; for what needs a process of its own (signals, locks held by another
+    process, a fresh interpreter), use that."""
+    from rlgrad.cli import main
+
+    capsys.readouterr()  # only this command's output
+    try:
+        main(list(args))
+        code = 0
+    except SystemExit as exc:
+        code = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
+    out, err = capsys.readouterr()
+    return subprocess.CompletedProcess(["rlgrad", *args], code, out, err)
+
+
 def wait_for(predicate, timeout: float = 60.0, what: str = "a condition") -> None:
     deadline = time.monotonic() + timeout
     while not predicate():

@@ -1,6 +1,7 @@
-"""Parallel layouts on localhost with 2 processes (gloo): sync replicas stay identical, the real
-update of 2 workers equals the update of 1 on the same data, the packed exchange, faults (a
-raising worker, SIGKILL, Ctrl-C), torchrun, every algorithm in every layout, and learning."""
+"""Parallel layouts on localhost with 2 processes (shared memory and gloo): sync replicas stay
+identical, the real update of 2 workers equals the update of 1 on the same data, the packed
+exchange, faults (a raising worker, SIGKILL, Ctrl-C), torchrun (equal to a local run), every
+algorithm in every layout, and learning."""
 
 import hashlib
 import json
@@ -8,6 +9,7 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 from datetime import timedelta
 from pathlib import Path
@@ -17,17 +19,19 @@ import pytest
 import torch
 import torch.distributed as dist
 
-from conftest import ROOT, SMOKE, compose_config
+from conftest import ROOT, SMOKE, compose_config, learning_rows
 from rlgrad import checkpoint
 from rlgrad.algos.actor_critic import ActorCritic
 from rlgrad.build import Agent, build_agent, build_optimizer, build_policy, seed_everything
 from rlgrad.config import load_config
-from rlgrad.errors import ConfigError, WorkerFailed
+from rlgrad.errors import ConfigError, PeerLost, WorkerFailed
 from rlgrad.learner import Learner
+from rlgrad.parallel import world as world_module
 from rlgrad.parallel.launch import launch
+from rlgrad.parallel.sync import join_world
 from rlgrad.parallel.torchrun import is_secondary_rank, secondary_rank_overrides
 from rlgrad.parallel.workers import WorkerGroup, warn_if_oversubscribed
-from rlgrad.parallel.world import init_local
+from rlgrad.parallel.world import SharedMemorySum, SharedSlots
 from rlgrad.rollout import EpisodeStats, Rollout
 from rlgrad.stats import UpdateStats
 from rlgrad.train import train
@@ -37,18 +41,31 @@ from rlgrad.world import LocalWorld
 DA2C = ("algo=da2c", *SMOKE)
 
 
-def store() -> dist.TCPStore:
-    """The rendezvous the launching process holds (as rlgrad's local launcher does)."""
-    return dist.TCPStore("127.0.0.1", 0, 2, is_master=True, wait_for_workers=False, timeout=timedelta(seconds=60))
+WORLDS = ("shared", "gloo")  # how the ranks sum: shared memory (local CPU runs) or torch.distributed
 
 
-def run_group(target, *args, nprocs=2) -> dict:
+def store(nprocs: int = 2) -> dist.TCPStore:
+    """The rendezvous the launching process holds (as rlgrad's local launcher does for GPUs)."""
+    return dist.TCPStore("127.0.0.1", 0, nprocs, is_master=True, wait_for_workers=False,
+                         timeout=timedelta(seconds=60))
+
+
+def rendezvous(kind: str, nprocs: int = 2):
+    """(what the workers get, what this process keeps alive, the group's on_failure) for ``kind``."""
+    if kind == "shared":
+        slots = SharedSlots.create(nprocs, WorkerGroup.context())
+        return slots, slots, slots.abort
+    holder = store(nprocs)
+    return holder.port, holder, None
+
+
+def run_group(target, *args, nprocs=2, on_failure=None) -> dict:
     """Run ``target`` in ``nprocs`` spawned workers; {rank: the message it sent}.
 
     Messages hold numpy arrays, not tensors: torch would pass a tensor's shared memory, which
     needs the sender alive until the message is read.
     """
-    group = WorkerGroup(target, args, nprocs)
+    group = WorkerGroup(target, args, nprocs, on_failure=on_failure)
     group.start()
     try:
         return dict(group.join(timeout=60))
@@ -64,7 +81,7 @@ def digest(t: torch.Tensor) -> str:
     return hashlib.sha256(t.numpy().tobytes()).hexdigest()
 
 
-# ---- sync mode: one pair of gloo workers for the replica, equivalence and world-operation tests ---
+# ---- sync mode: a pair of workers per world for the replica, equivalence and exchange tests ------
 OBS_SPACE = gym.spaces.Box(-5.0, 5.0, (4,))
 ACTION_SPACE = gym.spaces.Discrete(2)
 OPTIMIZERS = ("adam", "rmsprop")
@@ -132,8 +149,8 @@ def one_update(config, batch: Rollout, world) -> tuple[torch.Tensor, torch.Tenso
     return grads, flat_params(policy)
 
 
-def _gloo_worker(rank, nprocs, link, port, train_config, run_dir, update_configs, batch):
-    world = init_local(rank, nprocs, port)
+def _pair_worker(rank, nprocs, link, meeting, train_config, run_dir, update_configs, batch):
+    world = join_world(rank, nprocs, meeting)
     out = {}
     # 1. a real sync training run, built as train_rank builds it
     agent = build_agent(train_config, rank)
@@ -172,21 +189,22 @@ def _gloo_worker(rank, nprocs, link, port, train_config, run_dir, update_configs
     link.send(out)
 
 
-@pytest.fixture(scope="module")
-def gloo_pair(tmp_path_factory):
-    """Two gloo workers (one spawn for three tests): {"run_dir", 0: results, 1: results}."""
-    run_dir = tmp_path_factory.mktemp("replicas")
+@pytest.fixture(scope="module", params=WORLDS)
+def pair(request, tmp_path_factory):
+    """Two workers of each world (one spawn for three tests): {"run_dir", 0: results, 1: results}."""
+    run_dir = tmp_path_factory.mktemp(f"replicas-{request.param}")
     # Normalization statistics too: every replica adds every rank's moments, so they stay identical.
     train_config = load_config(compose_config(*DA2C, "total_steps=1000", "env.num_envs=4", "model.normalize_obs=true",
                                               "algo.normalize_reward=true"))
     configs = {name: update_config(name) for name in OPTIMIZERS}
-    holder = store()
-    results = run_group(_gloo_worker, holder.port, train_config, str(run_dir), configs, make_rollout())
+    meeting, _kept, on_failure = rendezvous(request.param)
+    results = run_group(_pair_worker, meeting, train_config, str(run_dir), configs, make_rollout(),
+                        on_failure=on_failure)
     return {"run_dir": run_dir, **results}
 
 
-def test_sync_replicas_stay_identical(gloo_pair):
-    a, b = gloo_pair[0]["replica"], gloo_pair[1]["replica"]
+def test_sync_replicas_stay_identical(pair):
+    a, b = pair[0]["replica"], pair[1]["replica"]
     assert a["updates"] == b["updates"] >= 10  # several updates
     assert a["env_steps"] == b["env_steps"] >= 1000  # both count every worker's steps
     assert a["initial"] == b["initial"]  # same init on every rank
@@ -194,17 +212,17 @@ def test_sync_replicas_stay_identical(gloo_pair):
     assert a["final"] == b["final"] != a["initial"]  # bit-identical after training
     assert a["optimizer"] == b["optimizer"]
     assert a["buffers"] == b["buffers"]  # the normalization statistics too
-    run_dir = gloo_pair["run_dir"]
+    run_dir = pair["run_dir"]
     assert (run_dir / "summary.json").exists() and (run_dir / "metrics.csv").exists()  # rank 0 wrote the run
 
 
 @pytest.mark.parametrize("optimizer", OPTIMIZERS)
-def test_two_workers_compute_the_one_worker_update(gloo_pair, optimizer):
+def test_two_workers_compute_the_one_worker_update(pair, optimizer):
     batch = make_rollout()
     assert envs_slice(batch, 0, 2).steps == envs_slice(batch, 2, 4).steps
     grads_one, params_one = one_update(update_config(optimizer), batch, LocalWorld())
     for rank in (0, 1):
-        grads, params = (torch.from_numpy(x) for x in gloo_pair[rank]["update"][optimizer])
+        grads, params = (torch.from_numpy(x) for x in pair[rank]["update"][optimizer])
         # the averaged gradient is the gradient of the mean loss over the concatenated envs
         torch.testing.assert_close(grads, grads_one, atol=1e-6, rtol=1e-5)
         # Adam's and RMSprop's first step is about lr * g / (|g| + eps): where g is near 0 it magnifies
@@ -215,11 +233,11 @@ def test_two_workers_compute_the_one_worker_update(gloo_pair, optimizer):
         torch.testing.assert_close(params, params_one, atol=1e-4, rtol=0)
 
 
-def test_one_exchange_carries_gradients_steps_episodes_and_the_stop_flag(gloo_pair):
+def test_one_exchange_carries_gradients_steps_episodes_and_the_stop_flag(pair):
     expected_returns = [0.25, 1.25, 2.25] + [100.25 + i for i in range(45)]
     expected_lengths = [0, 1, 2] + [10 + i for i in range(45)]
     for rank in (0, 1):
-        ops = gloo_pair[rank]["ops"]
+        ops = pair[rank]["ops"]
         exchanged = ops["exchanged"]
         assert ops["grad"] == [1.5, 1.5, 1.5]  # the mean of 1 and 2
         assert ops["summed"] == [3.0, 10.0] and ops["nothing"] is None  # normalization moments: summed
@@ -234,8 +252,8 @@ def test_one_exchange_carries_gradients_steps_episodes_and_the_stop_flag(gloo_pa
 
 
 # ---- faults ---------------------------------------------------------------------------------------
-def _raising_worker(rank, nprocs, link, port):
-    world = init_local(rank, nprocs, port)
+def _raising_worker(rank, nprocs, link, meeting):
+    world = join_world(rank, nprocs, meeting)
     if rank == 1:
         raise ValueError("boom in the rollout")
     if rank == 2:
@@ -243,9 +261,10 @@ def _raising_worker(rank, nprocs, link, port):
     world.broadcast_flag(False)  # waits for rank 1, which is gone
 
 
-def test_a_raising_worker_stops_the_group():
-    holder = dist.TCPStore("127.0.0.1", 0, 3, is_master=True, wait_for_workers=False)
-    group = WorkerGroup(_raising_worker, (holder.port,), 3, label="sync worker")
+@pytest.mark.parametrize("kind", WORLDS)
+def test_a_raising_worker_stops_the_group(kind):
+    meeting, _kept, on_failure = rendezvous(kind, nprocs=3)
+    group = WorkerGroup(_raising_worker, (meeting,), 3, label="sync worker", on_failure=on_failure)
     start = time.monotonic()
     group.start()
     try:
@@ -255,6 +274,40 @@ def test_a_raising_worker_stops_the_group():
         group.close()
     assert time.monotonic() - start < 30
     assert all(not p.is_alive() for p in group.procs)
+
+
+def test_shared_memory_sum_in_chunks_and_rounds(monkeypatch):
+    """Two ranks (threads here) sum vectors longer than a round's chunk, round after round."""
+    monkeypatch.setattr(world_module, "SHARED_CHUNK", 4)
+    slots = SharedSlots.create(2, WorkerGroup.context())
+    sums = [SharedMemorySum(slots, rank) for rank in (0, 1)]
+    results = {}
+
+    def rank_main(rank):
+        out = []
+        for round_ in range(5):  # every round reuses the two slots
+            vector = torch.arange(10, dtype=torch.float64) * (rank + 1) + round_
+            sums[rank](vector)
+            out.append(vector.tolist())
+        results[rank] = out
+
+    threads = [threading.Thread(target=rank_main, args=(rank,)) for rank in (0, 1)]
+    for thread in threads:
+        thread.start()
+    for thread in threads:
+        thread.join(timeout=30)
+    expected = [(torch.arange(10, dtype=torch.float64) * 3 + 2 * r).tolist() for r in range(5)]
+    assert results[0] == results[1] == expected
+
+
+def test_a_rank_waiting_for_a_lost_peer_stops_when_the_launcher_aborts():
+    slots = SharedSlots.create(2, WorkerGroup.context())
+    lonely = SharedMemorySum(slots, 0)  # rank 1 never arrives
+    threading.Timer(0.3, slots.abort).start()  # what the launcher does once a worker has failed
+    start = time.monotonic()
+    with pytest.raises(PeerLost, match="another worker stopped"):
+        lonely(torch.zeros(3, dtype=torch.float64))
+    assert time.monotonic() - start < 5
 
 
 def descendants(pid: int) -> list[int]:
@@ -400,6 +453,10 @@ def test_torchrun_standalone_smoke_run(tmp_path):
     assert summary["status"] == "completed" and summary["workers"] == 2 and summary["env_steps"] >= 1500
     assert (tmp_path / "run" / "metrics.csv").exists() and (tmp_path / "run" / ".hydra" / "config.yaml").exists()
     assert [p.name for p in tmp_path.iterdir()] == ["run"]  # rank 1 made no run directory
+    # torch.distributed (gloo) and the shared memory of a local launch sum alike: the same run.
+    train(compose_config("algo=da2c", "experiment=smoke", "progress=none"), tmp_path / "local")
+    for name in ("metrics.csv", "eval.csv", "episodes.csv"):
+        assert learning_rows(tmp_path / "local" / name) == learning_rows(tmp_path / "run" / name), name
 
 
 def test_torchrun_ranks_above_zero_get_no_run_directory():
@@ -433,8 +490,9 @@ def test_config_checks_and_oversubscription_warning(caplog):
     assert "parallel.workers=3 is more than the 2 CPU core(s)" in caplog.text
 
 
-@pytest.mark.parametrize("algo, mode", [("reinforce", "sync"), ("nstep", "sync"), ("reinforce", "async"),
-                                        ("nstep", "async")])
+# With test_two_workers_learn_cartpole below (nstep sync, reinforce async, A2C both): every
+# algorithm in every layout.
+@pytest.mark.parametrize("algo, mode", [("reinforce", "sync"), ("nstep", "async")])
 def test_every_algorithm_runs_in_every_layout(tmp_path, algo, mode):
     summary = train(compose_config(f"algo={algo}", f"parallel={mode}", *SMOKE, "total_steps=600",
                                    "eval.every_steps=0", "eval.episodes=2"), tmp_path)

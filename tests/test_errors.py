@@ -4,8 +4,7 @@ from pathlib import Path
 
 import pytest
 
-from conftest import compose_config, run_cli
-from rlgrad.cli import main
+from conftest import compose_config, run_cli, run_main
 from rlgrad.train import train
 
 BAD_TRAIN_ARGS = [
@@ -54,18 +53,13 @@ BAD_TRAIN_ARGS = [
 ]
 
 
-def run_main(args: list[str], capsys) -> tuple[int, str]:
-    with pytest.raises(SystemExit) as info:
-        main(args)
-    return info.value.code, capsys.readouterr().err
-
-
 @pytest.mark.parametrize("args, expected", BAD_TRAIN_ARGS, ids=[" ".join(a) for a, _ in BAD_TRAIN_ARGS])
 def test_bad_train_input(args, expected, tmp_path, capsys):
     run_dir = tmp_path / "run"
     smoke = [] if any(a.startswith("experiment=") for a in args) else ["experiment=smoke"]
-    code, err = run_main(["train", *args, *smoke, f"hydra.run.dir={run_dir}"], capsys)
-    assert code == 2, err
+    result = run_main(capsys, "train", *args, *smoke, f"hydra.run.dir={run_dir}")
+    err = result.stderr
+    assert result.returncode == 2, err
     lines = err.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("rlgrad: error: "), err
     assert "Traceback" not in err
@@ -76,20 +70,21 @@ def test_bad_train_input(args, expected, tmp_path, capsys):
 
 
 def test_resume_of_a_directory_that_is_not_a_run(tmp_path, capsys):
-    code, err = run_main(["train", f"resume={tmp_path}"], capsys)
-    assert code == 2 and "is not a run directory (no .hydra/config.yaml)" in err
+    result = run_main(capsys, "train", f"resume={tmp_path}")
+    assert result.returncode == 2 and "is not a run directory (no .hydra/config.yaml)" in result.stderr
 
 
 def test_unknown_subcommand(capsys):
-    code, err = run_main(["fit"], capsys)
-    assert code == 2 and "unknown command 'fit'" in err
+    result = run_main(capsys, "fit")
+    assert result.returncode == 2 and "unknown command 'fit'" in result.stderr
 
 
 def test_unwritable_run_directory(tmp_path, capsys):
     blocker = tmp_path / "file"
     blocker.write_text("not a directory")
-    code, err = run_main(["train", "experiment=smoke", f"hydra.run.dir={blocker / 'run'}"], capsys)
-    assert code == 2 and "cannot write the run directory" in err and "Traceback" not in err
+    result = run_main(capsys, "train", "experiment=smoke", f"hydra.run.dir={blocker / 'run'}")
+    assert result.returncode == 2 and "cannot write the run directory" in result.stderr
+    assert "Traceback" not in result.stderr
 
 
 def test_debug_flag_shows_the_traceback(tmp_path):

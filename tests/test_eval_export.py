@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import torch
 
-from conftest import compose_config, run_cli
+from conftest import compose_config, run_cli, run_main
 from rlgrad import checkpoint
 from rlgrad.artifacts import load_trained_policy
 from rlgrad.commands.eval import eval_command
@@ -69,7 +69,7 @@ def test_video_falls_back_to_gif_without_an_mp4_encoder(run_dir, monkeypatch, ca
     assert not list(video.parent.glob(".recording_*"))  # the partial file was renamed, not left behind
 
 
-def test_bad_checkpoints_are_one_line_errors(run_dir, tmp_path):
+def test_bad_checkpoints_are_one_line_errors(run_dir, tmp_path, capsys):
     with pytest.raises(UserError, match="does not exist"):
         eval_command([str(tmp_path / "missing")], debug=False)
     with pytest.raises(CheckpointError, match=r"checkpoint=best\|last\|PATH \(available: best.pt, last.pt"):
@@ -85,7 +85,7 @@ def test_bad_checkpoints_are_one_line_errors(run_dir, tmp_path):
 
     corrupt = tmp_path / "corrupt.pt"
     corrupt.write_bytes((run_dir / "checkpoints" / "best.pt").read_bytes()[:500])
-    result = run_cli("eval", str(run_dir), f"checkpoint={corrupt}", timeout=60)
+    result = run_main(capsys, "eval", str(run_dir), f"checkpoint={corrupt}")
     assert result.returncode == 2
     assert result.stderr.count("\n") == 1 and result.stderr.startswith("rlgrad: error: checkpoint")
     assert "corrupt or truncated" in result.stderr

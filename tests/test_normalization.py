@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import torch
 
-from conftest import SMOKE, compose_config, learning_rows, run_cli, summary_of
+from conftest import SMOKE, compose_config, learning_rows, run_main, summary_of
 from rlgrad import checkpoint
 from rlgrad.artifacts import load_trained_policy
 from rlgrad.commands.export import export_run, random_observations, run_exported
@@ -84,7 +84,7 @@ def test_an_exported_policy_takes_raw_observations(tmp_path, fmt):
     np.testing.assert_allclose(exported[1], dist.probs.numpy(), atol=1e-5)
 
 
-def test_a_resumed_run_with_normalization_is_bit_identical(tmp_path):
+def test_a_resumed_run_with_normalization_is_bit_identical(tmp_path, capsys):
     overrides = (*SMOKE, *NORMALIZED, "algo.lr_schedule=linear", "total_steps=3000", "checkpoint.every_steps=1000",
                  "checkpoint.keep=5", "seed=2")
     full = tmp_path / "full"
@@ -93,7 +93,7 @@ def test_a_resumed_run_with_normalization_is_bit_identical(tmp_path):
     stopped = tmp_path / "stopped"
     shutil.copytree(full, stopped)
     shutil.copy(periodic[0], stopped / "checkpoints" / "last.pt")
-    result = run_cli("train", f"resume={stopped}")
+    result = run_main(capsys, "train", f"resume={stopped}")
     assert result.returncode == 0, result.stderr
     assert learning_rows(stopped / "metrics.csv") == learning_rows(full / "metrics.csv")  # lr column included
     assert learning_rows(stopped / "eval.csv") == learning_rows(full / "eval.csv")

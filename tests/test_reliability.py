@@ -10,7 +10,7 @@ import gymnasium as gym
 import pytest
 import torch
 
-from conftest import compose_config, learning_rows, run_cli, start_cli, summary_of, wait_for
+from conftest import compose_config, learning_rows, run_main, start_cli, summary_of, wait_for
 from rlgrad import checkpoint
 from rlgrad.atomic import PAUSE_ENV
 from rlgrad.config import load_config
@@ -23,7 +23,7 @@ RESUME_RUN = ("experiment=smoke", "progress=none", "total_steps=3000", "checkpoi
 
 
 @pytest.mark.parametrize("vectorization", ["vector", "sync"])
-def test_resume_from_a_checkpoint_matches_the_uninterrupted_run(tmp_path, vectorization):
+def test_resume_from_a_checkpoint_matches_the_uninterrupted_run(tmp_path, vectorization, capsys):
     full = tmp_path / "full"
     train(compose_config(*RESUME_RUN, f"env.vectorization={vectorization}"), full)
     periodic = sorted((full / "checkpoints").glob("step_*.pt"), key=lambda p: int(p.stem[5:]))
@@ -33,7 +33,7 @@ def test_resume_from_a_checkpoint_matches_the_uninterrupted_run(tmp_path, vector
     shutil.copytree(full, stopped)
     shutil.copy(periodic[0], stopped / "checkpoints" / "last.pt")
     saved_config = (stopped / ".hydra" / "config.yaml").read_text()
-    result = run_cli("train", f"resume={stopped}")
+    result = run_main(capsys, "train", f"resume={stopped}")
     assert result.returncode == 0, result.stderr
     assert "was not restored" not in result.stdout + result.stderr  # the env state was restored
     assert learning_rows(stopped / "metrics.csv") == learning_rows(full / "metrics.csv")
@@ -52,16 +52,16 @@ def tensorboard_points(run_dir: Path, tag: str) -> list[tuple[int, float]]:
     return [(e.step, round(e.value, 5)) for e in events.Scalars(tag)]
 
 
-def test_resume_refuses_experiment_changes_and_allows_budget(tmp_path):
+def test_resume_refuses_experiment_changes_and_allows_budget(tmp_path, capsys):
     run_dir = tmp_path / "run"
     train(compose_config("experiment=smoke", "progress=none", "total_steps=600"), run_dir)
     for override in ("env=acrobot", "algo.lr=0.1", "model.hidden=[8]", "seed=5"):
-        result = run_cli("train", f"resume={run_dir}", override)
+        result = run_main(capsys, "train", f"resume={run_dir}", override)
         assert result.returncode == 2, (override, result.stderr)
         assert "would change the experiment" in result.stderr and "Traceback" not in result.stderr
-    result = run_cli("train", f"resume={run_dir}")
+    result = run_main(capsys, "train", f"resume={run_dir}")
     assert result.returncode == 2 and "raise the budget" in result.stderr
-    result = run_cli("train", f"resume={run_dir}", "total_steps=1200")
+    result = run_main(capsys, "train", f"resume={run_dir}", "total_steps=1200")
     assert result.returncode == 0, result.stderr
     summary = summary_of(run_dir)
     assert summary["status"] == "completed" and summary["env_steps"] >= 1200
@@ -70,27 +70,27 @@ def test_resume_refuses_experiment_changes_and_allows_budget(tmp_path):
     assert len(list(tmp_path.iterdir())) == 1  # no second run directory was made
 
 
-def test_resume_of_a_run_whose_envs_were_not_saved_is_refused_or_says_so(tmp_path):
+def test_resume_of_a_run_whose_envs_were_not_saved_is_refused_or_says_so(tmp_path, capsys):
     pytest.importorskip("envpool")
     run_dir = tmp_path / "run"
     train(compose_config("env=acrobot", "env.vectorization=envpool", "experiment=smoke", "progress=none",
                          "total_steps=600"), run_dir)
     assert checkpoint.load(run_dir / "checkpoints" / "last.pt")["env_state"] is None  # C++ state: not saved
-    refused = run_cli("train", f"resume={run_dir}", "total_steps=1200")
+    refused = run_main(capsys, "train", f"resume={run_dir}", "total_steps=1200")
     assert refused.returncode == 2 and "cannot continue exactly; add resume_new_episodes=true" in refused.stderr
     assert summary_of(run_dir)["env_steps"] < 1200  # nothing was touched
-    resumed = run_cli("train", f"resume={run_dir}", "total_steps=1200", "resume_new_episodes=true")
+    resumed = run_main(capsys, "train", f"resume={run_dir}", "total_steps=1200", "resume_new_episodes=true")
     assert resumed.returncode == 0, resumed.stderr
     assert "the training envs start new episodes" in resumed.stdout + resumed.stderr
     assert summary_of(run_dir)["env_steps"] >= 1200
 
 
-def test_one_process_per_run_directory_and_a_killed_holder_frees_it(tmp_path):
+def test_one_process_per_run_directory_and_a_killed_holder_frees_it(tmp_path, capsys):
     run_dir = tmp_path / "run"
     holder = start_run(run_dir, "total_steps=100000000", "checkpoint.every_steps=500", "eval.every_steps=0")
     try:
         wait_for((run_dir / "checkpoints" / "last.pt").exists, what="the first checkpoint")
-        second = run_cli("train", f"resume={run_dir}", "total_steps=200000000")
+        second = run_main(capsys, "train", f"resume={run_dir}", "total_steps=200000000")
         assert second.returncode == 2, second.stderr
         assert f"run directory {run_dir} is in use by pid {holder.pid}" in second.stderr
         assert len(second.stderr.strip().splitlines()) == 1
@@ -99,17 +99,17 @@ def test_one_process_per_run_directory_and_a_killed_holder_frees_it(tmp_path):
     finally:
         holder.kill()
     saved_at = checkpoint.load(run_dir / "checkpoints" / "last.pt")["counters"]["env_steps"]
-    resumed = run_cli("train", f"resume={run_dir}", f"total_steps={saved_at + 500}")
+    resumed = run_main(capsys, "train", f"resume={run_dir}", f"total_steps={saved_at + 500}")
     assert resumed.returncode == 0, resumed.stderr  # the stale lock was taken over
     assert summary_of(run_dir)["status"] == "completed" and summary_of(run_dir)["env_steps"] >= saved_at + 500
 
 
-def test_resume_refuses_a_checkpoint_from_another_run(tmp_path):
+def test_resume_refuses_a_checkpoint_from_another_run(tmp_path, capsys):
     cartpole, acrobot = tmp_path / "cartpole", tmp_path / "acrobot"
     train(compose_config("experiment=smoke", "progress=none", "total_steps=600"), cartpole)
     train(compose_config("experiment=smoke", "progress=none", "total_steps=600", "env=acrobot"), acrobot)
     shutil.copy(acrobot / "checkpoints" / "last.pt", cartpole / "checkpoints" / "last.pt")
-    result = run_cli("train", f"resume={cartpole}", "total_steps=2000")
+    result = run_main(capsys, "train", f"resume={cartpole}", "total_steps=2000")
     assert result.returncode == 2 and "from another run" in result.stderr and "env.id" in result.stderr
 
 
@@ -129,7 +129,7 @@ LONG_RUN = ("total_steps=400000", "log_every_steps=500", "eval.every_steps=20000
 
 
 @pytest.mark.parametrize("signum, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
-def test_signal_saves_and_resume_continues_exactly(tmp_path, signum, code):
+def test_signal_saves_and_resume_continues_exactly(tmp_path, signum, code, capsys):
     run_dir = tmp_path / "run"
     proc = start_run(run_dir, *LONG_RUN)
     wait_for(lambda: metric_rows(run_dir) >= 3)
@@ -147,7 +147,7 @@ def test_signal_saves_and_resume_continues_exactly(tmp_path, signum, code):
 
     # Finish the run 2,000 steps later, and compare with the same run never interrupted.
     target = stopped_at + 2000
-    result = run_cli("train", f"resume={run_dir}", f"total_steps={target}")
+    result = run_main(capsys, "train", f"resume={run_dir}", f"total_steps={target}")
     assert result.returncode == 0, result.stderr
     assert f"resuming {run_dir} from step {stopped_at:,}" in result.stdout
     reference = tmp_path / "reference"
@@ -157,7 +157,7 @@ def test_signal_saves_and_resume_continues_exactly(tmp_path, signum, code):
 
 
 @pytest.mark.parametrize("keep", [0, 2])
-def test_sigkill_inside_a_checkpoint_write_leaves_the_previous_checkpoint(tmp_path, keep):
+def test_sigkill_inside_a_checkpoint_write_leaves_the_previous_checkpoint(tmp_path, keep, capsys):
     # A test-only pause between writing a checkpoint's temporary file and renaming it: the kill
     # lands inside the write every time. keep=0 overwrites last.pt; keep=2 writes step_<n>.pt and
     # then moves last.pt's hard link.
@@ -180,7 +180,7 @@ def test_sigkill_inside_a_checkpoint_write_leaves_the_previous_checkpoint(tmp_pa
     assert after["counters"]["env_steps"] == before > 0
     assert all(torch.isfinite(v).all() for v in after["model"].values())
     # A resumed run clears the torn temporary file and goes on from that checkpoint.
-    result = run_cli("train", f"resume={run_dir}", f"total_steps={before + 400}", "checkpoint.every_steps=0")
+    result = run_main(capsys, "train", f"resume={run_dir}", f"total_steps={before + 400}", "checkpoint.every_steps=0")
     assert result.returncode == 0, result.stderr
     assert not list((run_dir / "checkpoints").glob(".*.tmp"))
     assert summary_of(run_dir)["env_steps"] >= before + 400
@@ -239,7 +239,7 @@ def test_malicious_checkpoint_is_refused_without_running_it(tmp_path):
     assert target.exists()
 
 
-def test_truncated_and_random_files_give_one_line_errors(tmp_path):
+def test_truncated_and_random_files_give_one_line_errors(tmp_path, capsys):
     run_dir = tmp_path / "run"
     train(compose_config("experiment=smoke", "progress=none", "total_steps=600"), run_dir)
     good = (run_dir / "checkpoints" / "last.pt").read_bytes()
@@ -250,7 +250,7 @@ def test_truncated_and_random_files_give_one_line_errors(tmp_path):
             checkpoint.load(path)
         assert "\n" not in str(info.value) and name in str(info.value)
     (run_dir / "checkpoints" / "last.pt").write_bytes(good[:1000])
-    result = run_cli("train", f"resume={run_dir}", "total_steps=5000")
+    result = run_main(capsys, "train", f"resume={run_dir}", "total_steps=5000")
     assert result.returncode == 2 and "corrupt or truncated" in result.stderr
     assert len(result.stderr.strip().splitlines()) == 1
 

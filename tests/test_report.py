@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 import yaml
 
-from conftest import read_csv, run_cli
+from conftest import read_csv, run_cli, run_main
 from rlgrad.commands.report import (
     Run,
     bootstrap_band,
@@ -161,8 +161,8 @@ def test_report_lists_failed_interrupted_and_unfinished_runs_apart(sweep, tmp_pa
     assert (tmp_path / "out" / "learning_curves.png").is_file()
 
 
-def test_report_on_a_directory_without_runs_is_a_one_line_error(tmp_path):
-    result = run_cli("report", str(tmp_path), timeout=60)
+def test_report_on_a_directory_without_runs_is_a_one_line_error(tmp_path, capsys):
+    result = run_main(capsys, "report", str(tmp_path))
     assert result.returncode == 2
     assert result.stderr.strip().count("\n") == 0
     assert result.stderr.startswith(f"rlgrad: error: no runs under {tmp_path}")

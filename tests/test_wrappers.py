@@ -5,7 +5,7 @@ import shutil
 
 import pytest
 
-from conftest import SMOKE, compose_config, learning_rows, run_cli, summary_of
+from conftest import SMOKE, compose_config, learning_rows, run_main, summary_of
 from rlgrad import checkpoint
 from rlgrad.commands.eval import evaluate_run
 from rlgrad.config import load_config
@@ -44,7 +44,7 @@ def test_wrappers_with_kwargs_apply_to_each_copy_in_order():
     single.close()
 
 
-def test_a_resumed_run_restores_the_wrappers_state(tmp_path):
+def test_a_resumed_run_restores_the_wrappers_state(tmp_path, capsys):
     # FrameStackObservation keeps its last frames and TimeAwareObservation its step count: both are
     # saved with the envs, so the resumed run equals the run left alone.
     overrides = ("env=acrobot", "env.vectorization=sync", "env.wrappers=[{FrameStackObservation:{stack_size:2}},"
@@ -57,7 +57,7 @@ def test_a_resumed_run_restores_the_wrappers_state(tmp_path):
     stopped = tmp_path / "stopped"
     shutil.copytree(full, stopped)
     shutil.copy(first, stopped / "checkpoints" / "last.pt")
-    result = run_cli("train", f"resume={stopped}")
+    result = run_main(capsys, "train", f"resume={stopped}")
     assert result.returncode == 0, result.stderr
     assert learning_rows(stopped / "metrics.csv") == learning_rows(full / "metrics.csv")
     assert summary_of(stopped)["env_steps"] == summary_of(full)["env_steps"]

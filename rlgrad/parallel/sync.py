@@ -1,11 +1,13 @@
 """Sync runs launched on this machine: ``parallel.workers`` spawned ranks, averaged gradients.
 
 Every rank is a full learner with its own envs and an identical replica of the policy (same seed,
-same initial weights, env seeds offset by rank); each update's one collective averages the
-gradients (:class:`~rlgrad.parallel.world.TorchWorld`), and every replica takes the same optimizer
+same initial weights, env seeds offset by rank); each update's one exchange averages the
+gradients (:class:`~rlgrad.parallel.world.SyncWorld`), and every replica takes the same optimizer
 step on the same averaged gradient, so the replicas stay bit-identical without sending weights.
-Rank 0 writes the run directory and hands its summary back over its pipe (the final report's
-``result``), whether the run ended well or not. The launching process holds the rendezvous store.
+On the CPU the ranks sum through shared memory the launching process made; on GPUs through
+nccl, rendezvousing on a TCP store the launching process holds. Rank 0 writes the run directory
+and hands its summary back over its pipe (the final report's ``result``), whether the run ended
+well or not.
 """
 
 from __future__ import annotations
@@ -17,10 +19,11 @@ from pathlib import Path
 import torch.distributed as dist
 
 from rlgrad import rundir
+from rlgrad.build import resolve_device
 from rlgrad.config import TrainConfig, to_container
 from rlgrad.errors import RunInterrupted, WorkerFailed
 from rlgrad.parallel.workers import WorkerGroup, WorkerLink, forwarding_signals, pin_gloo_to_loopback
-from rlgrad.parallel.world import init_local
+from rlgrad.parallel.world import SharedSlots, SyncWorld, init_local, init_shared
 from rlgrad.trainer import train_rank
 
 log = logging.getLogger("rlgrad")
@@ -33,10 +36,17 @@ def rank_payload(payload: dict | None, rank: int) -> dict | None:
     return {**payload, "env_state": None}
 
 
-def _rank(rank: int, nprocs: int, link: WorkerLink, store_port: int, config: TrainConfig, run_dir: str,
-          resume_payload: dict | None) -> None:
+def join_world(rank: int, nprocs: int, rendezvous: SharedSlots | int, device_name: str = "cpu") -> SyncWorld:
+    """Rank ``rank``'s world: through the launching process's shared slots, or its TCP store's port."""
+    if isinstance(rendezvous, SharedSlots):
+        return init_shared(rank, nprocs, rendezvous)
     pin_gloo_to_loopback()
-    world = init_local(rank, nprocs, store_port, config.device)
+    return init_local(rank, nprocs, rendezvous, device_name)
+
+
+def _rank(rank: int, nprocs: int, link: WorkerLink, rendezvous, config: TrainConfig, run_dir: str,
+          resume_payload: dict | None) -> None:
+    world = join_world(rank, nprocs, rendezvous, config.device)
 
     def keep(summary: dict) -> None:
         link.result = summary
@@ -47,10 +57,17 @@ def _rank(rank: int, nprocs: int, link: WorkerLink, store_port: int, config: Tra
 def launch(config: TrainConfig, run_dir: Path, resume_payload: dict | None = None) -> dict:
     """Spawn the ranks; returns rank 0's summary (or raises how the run ended)."""
     workers = config.parallel.workers
-    # The parent holds the rendezvous store: its port is bound before any worker needs it.
-    store = dist.TCPStore("127.0.0.1", 0, workers, is_master=True, wait_for_workers=False,
-                          timeout=timedelta(seconds=60))
-    group = WorkerGroup(_rank, (store.port, config, str(run_dir), resume_payload), workers, label="sync worker")
+    on_failure = None
+    if resolve_device(config.device).type == "cpu":
+        rendezvous = SharedSlots.create(workers, WorkerGroup.context())
+        on_failure = rendezvous.abort  # a rank waiting for the failed one stops waiting
+    else:
+        # The parent holds the rendezvous store: its port is bound before any worker needs it.
+        store = dist.TCPStore("127.0.0.1", 0, workers, is_master=True, wait_for_workers=False,
+                              timeout=timedelta(seconds=60))
+        rendezvous = store.port
+    group = WorkerGroup(_rank, (rendezvous, config, str(run_dir), resume_payload), workers, label="sync worker",
+                        on_failure=on_failure)
     with forwarding_signals(group):  # also around close(): a late Ctrl-C must not orphan a worker
         try:
             group.start()

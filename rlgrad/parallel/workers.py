@@ -75,9 +75,11 @@ class WorkerGroup:
     :class:`WorkerFailed` (or ``ConfigError`` for a user error found in a worker).
     """
 
-    def __init__(self, target, args: tuple = (), nprocs: int = 2, label: str = "worker"):
+    def __init__(self, target, args: tuple = (), nprocs: int = 2, label: str = "worker", on_failure=None):
+        """``on_failure()``: called once when a failure is established, before the others are stopped."""
         self.target, self.args, self.nprocs, self.label = target, args, nprocs, label
-        self.ctx = mp.get_context("spawn")
+        self.on_failure = on_failure
+        self.ctx = self.context()
         self.procs: list = []
         self.conns: list = []
         self.exits: dict[int, _Exit] = {}
@@ -87,6 +89,11 @@ class WorkerGroup:
         self.stopped: set[int] = set()  # ranks this process sent SIGTERM after a failure
         self.signals: list[int] = []
         self.failure_seen: float | None = None
+
+    @staticmethod
+    def context():
+        """The multiprocessing context of the workers (for locks and queues passed to them)."""
+        return mp.get_context("spawn")
 
     def start(self) -> None:
         parent_pid = os.getpid()
@@ -122,6 +129,8 @@ class WorkerGroup:
                 self.exits[rank] = _Exit(proc.exitcode, self.reports.get(rank), now)
         if self.failure_seen is None and self._failures():
             self.failure_seen = now
+            if self.on_failure is not None:
+                self.on_failure()
             self.stop_others(now + FAILURE_GRACE)
         if now > self.deadline:
             self.kill()

@@ -144,6 +144,9 @@ def test_a_killed_optuna_sweep_continues_its_study(tmp_path):
     assert [t.state for t in trials][:2] == [TrialState.COMPLETE, TrialState.FAIL]  # the first kept as it was
     assert len(complete) == 3  # n_trials finished in all, not 3 more
     assert complete[1].params == trials[1].params  # the interrupted trial re-run first, same parameters
+    # The seeded sampler goes on with a new stream: started again from its seed it would propose
+    # the first trial's parameters once more.
+    assert complete[2].params not in (trials[0].params, trials[1].params)
     assert sorted(p.name for p in study_dir.iterdir() if p.name.isdigit()) == ["0", "1", "2", "3"]  # nothing overwritten
     results = yaml.safe_load((study_dir / "optimization_results.yaml").read_text())
     assert results["best_value"] == pytest.approx(max(t.value for t in complete))

@@ -7,7 +7,9 @@ when the study already exists in its storage (re-running the same sweep command 
 launcher was killed), it goes on instead of starting over. Completed (and failed) trials are kept
 and count towards ``n_trials``; a trial the dead launcher left running is marked failed and its
 parameters are queued again, so it is re-run first; new jobs are numbered after the existing ones,
-so no job directory is overwritten. ``hparams_search`` configs keep the study in
+so no job directory is overwritten. A seeded sampler is reseeded from its seed and the number of
+trials so far: started again from its seed it would propose the first trials' parameters again.
+``hparams_search`` configs keep the study in
 ``<sweep dir>/optuna.db`` (sqlite), the sweep directory named after the study.
 """
 
@@ -54,8 +56,37 @@ def continue_study(impl) -> None:
             study.enqueue_trial(trial.params)
     impl.n_trials = max(0, impl.n_trials - finished)
     impl.job_idx = len(trials)
+    if trials:
+        _reseed(impl.sampler, _sampler_seed(impl), len(trials))
     log.info("continuing study %s: %d trial(s) finished, %d left running by a stopped launcher (re-run first), "
              "%d to go", impl.study_name, finished, len(left_running), impl.n_trials)
+
+
+def _sampler_seed(impl) -> int | None:
+    config = getattr(impl, "config", None)  # the job config the sweeper was set up with
+    try:
+        return config.hydra.sweeper.sampler.get("seed")
+    except AttributeError:
+        return None
+
+
+def _reseed(sampler, seed: int | None, trials_so_far: int) -> None:
+    """Give a seeded sampler a new stream: a function of its seed and of the trials so far, so a
+    continued study is as reproducible as an uninterrupted one (an unseeded one draws afresh)."""
+    import numpy as np
+
+    if seed is None:
+        return
+    state = int(np.random.SeedSequence([int(seed), trials_so_far]).generate_state(1)[0])
+    # Optuna's samplers keep their stream in a RandomState (and their fallback sampler's); 2.10
+    # has no public way to seed it again, only reseed_rng() from the OS's entropy.
+    owners = [sampler] + [getattr(sampler, name) for name in ("_random_sampler", "_independent_sampler")
+                          if hasattr(sampler, name)]
+    if not all(isinstance(getattr(owner, "_rng", None), np.random.RandomState) for owner in owners):
+        sampler.reseed_rng()
+        return
+    for offset, owner in enumerate(owners):
+        owner._rng = np.random.RandomState((state + offset) % 2**32)
 
 
 class ResumableOptunaSweeper(OptunaSweeper):

@@ -2,6 +2,7 @@
 
 import csv
 import json
+import logging
 import os
 import subprocess
 import sys
@@ -39,15 +40,26 @@ def run_main(capsys, *args: str) -> subprocess.CompletedProcess:
     """``rlgrad ARGS`` in this process: the CLI's whole path (Hydra, the exit code, the one-line
     errors) without a Python start-up and ``import torch`` (about 1.5 s per call). Returns what
     :func:`run_cli` returns; for what needs a process of its own (signals, locks held by another
-    process, a fresh interpreter), use that."""
+    process, a fresh interpreter), use that. The logging set-up Hydra makes for the command (its
+    handlers write to this test's captured streams) is undone afterwards."""
     from rlgrad.cli import main
 
+    loggers = [logging.getLogger()] + [x for x in logging.Logger.manager.loggerDict.values()
+                                       if isinstance(x, logging.Logger)]
+    saved = {id(x): (x.handlers[:], x.level, x.propagate, x.disabled) for x in loggers}
     capsys.readouterr()  # only this command's output
     try:
         main(list(args))
         code = 0
     except SystemExit as exc:
         code = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
+    finally:
+        for x in [logging.getLogger()] + [x for x in logging.Logger.manager.loggerDict.values()
+                                          if isinstance(x, logging.Logger)]:
+            handlers, level, propagate, disabled = saved.get(id(x), ([], logging.NOTSET, True, False))
+            x.handlers[:] = handlers
+            x.setLevel(level)
+            x.propagate, x.disabled = propagate, disabled
     out, err = capsys.readouterr()
     return subprocess.CompletedProcess(["rlgrad", *args], code, out, err)
 

@@ -288,6 +288,7 @@ def test_second_sigint_stops_at_once(tmp_path, monkeypatch):
         return collect()
 
     monkeypatch.setattr(algorithm, "collect", collect_then_ctrl_c_twice)
+    handler = signal.getsignal(signal.SIGINT)  # default_int_handler, or SIG_IGN under a background shell job
     try:
         with pytest.raises(KeyboardInterrupt):
             trainer.run()
@@ -296,4 +297,4 @@ def test_second_sigint_stops_at_once(tmp_path, monkeypatch):
     summary = summary_of(tmp_path)
     assert summary["status"] == "interrupted" and "second SIGINT" in summary["error"]
     assert calls["n"] == 50  # no further update ran
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # handlers restored
+    assert signal.getsignal(signal.SIGINT) is handler  # handlers restored

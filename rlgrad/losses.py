@@ -52,7 +52,7 @@ def actor_critic_loss(
         "policy_loss": policy_loss.detach(),
         "value_loss": value_loss.detach(),
         "entropy": mean_entropy.detach(),
-        "explained_variance": explained_variance(values.detach(), returns.detach(), mask),
+        "explained_variance": explained_variance(values.detach(), returns.detach(), weights=weights),
     }
 
 
@@ -64,16 +64,23 @@ def mean_weights(mask: Tensor | None, like: Tensor) -> Tensor:
     return mask / mask.sum().clamp_min(1.0)
 
 
-def explained_variance(values: Tensor, returns: Tensor, mask: Tensor | None = None) -> Tensor:
-    """``1 - Var[G - V] / Var[G]``: 1 is a perfect critic, 0 no better than a constant.
+def explained_variance(values: Tensor, returns: Tensor, mask: Tensor | None = None,
+                       weights: Tensor | None = None) -> Tensor:
+    """``1 - Var[G - V] / Var[G]``: 1 is a perfect critic, 0 no better than a constant; over the
+    rows of ``mask`` (or with :func:`mean_weights` already made from it).
 
     >>> explained_variance(torch.tensor([1.0, 2.0, 3.0]), torch.tensor([1.0, 2.0, 3.0]))
     tensor(1.)
     """
+    if weights is None:
+        weights = mean_weights(mask, returns)
+
     def variance(x: Tensor) -> Tensor:
-        return masked_mean((x - masked_mean(x, mask)) ** 2, mask)
+        return ((x - (x * weights).sum()) ** 2 * weights).sum()
 
     var_returns = variance(returns)
-    if var_returns <= 0:
+    # Constant returns leave rounding error, not zero: below float precision of their magnitude
+    # they count as constant (nan), where a tiny divisor would make a huge number.
+    if var_returns <= torch.finfo(returns.dtype).eps * (returns ** 2 * weights).sum():
         return returns.new_tensor(float("nan"))
     return 1.0 - variance(returns - values) / var_returns

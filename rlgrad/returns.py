@@ -86,10 +86,11 @@ def gae(
     not_terminated = 1.0 - terminated.to(rewards.dtype)
     not_done = 1.0 - done.to(rewards.dtype)
     deltas = rewards + gamma * not_terminated * next_values - values
+    decay = gamma * gae_lambda * not_done  # the same products as inside the loop, made at once
     advantages = torch.empty_like(rewards)
     running = torch.zeros_like(rewards[0])
     for t in range(rewards.shape[0] - 1, -1, -1):
-        running = deltas[t] + gamma * gae_lambda * not_done[t] * running
+        running = deltas[t] + decay[t] * running
         advantages[t] = running
     return advantages, advantages + values
 

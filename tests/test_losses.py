@@ -65,3 +65,10 @@ def test_explained_variance():
     assert explained_variance(returns, returns).item() == 1.0
     assert math.isclose(explained_variance(torch.full((4,), 2.5), returns).item(), 0.0, abs_tol=1e-6)
     assert math.isnan(explained_variance(torch.zeros(3), torch.ones(3)).item())
+    # constant returns of any count and value: nan, not a huge number from their rounding error
+    for n in (1, 3, 7, 50, 199):
+        for c in (0.1, 0.7, 3.3, -2.2):
+            assert math.isnan(explained_variance(torch.randn(n), torch.full((n,), c)).item()), (n, c)
+    mask = torch.tensor([True, True, False])  # and over the valid rows alone
+    assert math.isnan(explained_variance(torch.zeros(3), torch.tensor([0.3, 0.3, 9.0]), mask).item())
+    assert explained_variance(torch.tensor([1.0, 2.0, 0.0]), torch.tensor([1.0, 2.0, 9.0]), mask).item() == 1.0

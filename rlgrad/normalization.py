@@ -9,7 +9,7 @@ evaluation or an exported policy only reads them.
 
 A learner adds an update's new data to them *after* the update's optimizer step, so the update
 learns with the statistics its actions were taken with. Every rank of a sync run adds the moments
-of every rank's data (summed in the update's one collective), so the replicas stay identical.
+of every rank's data (summed in the update's one exchange), so the replicas stay identical.
 """
 
 from __future__ import annotations

@@ -10,7 +10,7 @@ import gymnasium as gym
 import pytest
 import torch
 
-from conftest import compose_config, learning_rows, run_main, start_cli, summary_of, wait_for
+from conftest import compose_config, learning_rows, run_cli, run_main, start_cli, summary_of, wait_for
 from rlgrad import checkpoint
 from rlgrad.atomic import PAUSE_ENV
 from rlgrad.config import load_config
@@ -33,7 +33,9 @@ def test_resume_from_a_checkpoint_matches_the_uninterrupted_run(tmp_path, vector
     shutil.copytree(full, stopped)
     shutil.copy(periodic[0], stopped / "checkpoints" / "last.pt")
     saved_config = (stopped / ".hydra" / "config.yaml").read_text()
-    result = run_main(capsys, "train", f"resume={stopped}")
+    # One case resumes in a fresh process (nothing carried over in memory), the other in this one.
+    args = ("train", f"resume={stopped}")
+    result = run_cli(*args) if vectorization == "vector" else run_main(capsys, *args)
     assert result.returncode == 0, result.stderr
     assert "was not restored" not in result.stdout + result.stderr  # the env state was restored
     assert learning_rows(stopped / "metrics.csv") == learning_rows(full / "metrics.csv")

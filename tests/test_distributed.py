@@ -189,9 +189,11 @@ def _pair_worker(rank, nprocs, link, meeting, train_config, run_dir, update_conf
     link.send(out)
 
 
-@pytest.fixture(scope="module", params=WORLDS)
+@pytest.fixture(scope="module", params=["shared"])
 def pair(request, tmp_path_factory):
-    """Two workers of each world (one spawn for three tests): {"run_dir", 0: results, 1: results}."""
+    """Two workers (one spawn for three tests): {"run_dir", 0: results, 1: results}. The world of
+    local CPU runs; torch.distributed's sum is held to it by the torchrun test (the same run, bit
+    for bit) and to its failures by the raising-worker test."""
     run_dir = tmp_path_factory.mktemp(f"replicas-{request.param}")
     # Normalization statistics too: every replica adds every rank's moments, so they stay identical.
     train_config = load_config(compose_config(*DA2C, "total_steps=1000", "env.num_envs=4", "model.normalize_obs=true",

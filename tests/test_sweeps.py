@@ -2,13 +2,16 @@
 hyperparameters every run logs for TensorBoard's HParams tab."""
 
 import json
+import subprocess
+import sys
 from pathlib import Path
 
+import gymnasium as gym
 import pytest
 import yaml
 from hydra import compose, initialize_config_dir
 
-from conftest import CONFIG_DIR, run_cli
+from conftest import CONFIG_DIR, compose_config, run_cli
 
 SMOKE = ("experiment=smoke", "progress=none")
 
@@ -150,3 +153,69 @@ def test_a_killed_optuna_sweep_continues_its_study(tmp_path):
     assert sorted(p.name for p in study_dir.iterdir() if p.name.isdigit()) == ["0", "1", "2", "3"]  # nothing overwritten
     results = yaml.safe_load((study_dir / "optimization_results.yaml").read_text())
     assert results["best_value"] == pytest.approx(max(t.value for t in complete))
+
+
+class NaNRewardsAfter(gym.Wrapper):
+    """Rewards turn NaN after 300 steps: every seed of a trial diverges."""
+
+    def __init__(self, env):
+        super().__init__(env)
+        self.count = 0
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        self.count += 1
+        return obs, float("nan") if self.count > 300 else reward, terminated, truncated, info
+
+
+def test_a_trial_runs_every_seed_when_one_fails_and_stays_a_trial_for_report(tmp_path):
+    from rlgrad.commands.report import find_run_dirs
+    from rlgrad.commands.train import run_trial
+    from rlgrad.config import load_config
+    from rlgrad.errors import Diverged
+
+    if "tests/TrialNaNCartPole-v0" not in gym.registry:
+        gym.register("tests/TrialNaNCartPole-v0", entry_point=lambda **kw: NaNRewardsAfter(gym.make("CartPole-v1", **kw)),
+                     max_episode_steps=500)
+    config = load_config(compose_config(*SMOKE, "env.id=tests/TrialNaNCartPole-v0", "env.vectorization=sync",
+                                        "env.num_envs=1", "trial_seeds=2", "optimized_metric=final_eval_return"))
+    trial = tmp_path / "trial"
+    with pytest.raises(Diverged):
+        run_trial(config, trial)
+    record = json.loads((trial / "trial.json").read_text())
+    assert record["seeds"] == [0, 1] and record["statuses"] == ["failed", "failed"]  # the second seed ran too
+    assert "value" not in record  # no aggregate of failed seeds
+    assert find_run_dirs([tmp_path]) == [(trial / f"seed_{s}").resolve() for s in (0, 1)]  # the seeds, not the trial
+
+
+def test_without_the_sweep_extra_the_plugin_module_imports_quietly():
+    # Hydra imports every module under hydra_plugins at start-up, installed extra or not.
+    code = ("import sys; sys.modules['hydra_plugins.hydra_optuna_sweeper'] = None; "
+            "from rlgrad.cli import main; main(['train', '--cfg', 'job'])")
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert "Error importing" not in result.stderr and "rlgrad_sweeper" not in result.stderr, result.stderr
+
+
+def test_a_trial_cut_short_twice_is_not_counted_twice(tmp_path):
+    import types
+
+    import optuna
+
+    from hydra_plugins.rlgrad_sweeper import continue_study
+
+    storage = f"sqlite:///{tmp_path / 'optuna.db'}"
+    study = optuna.create_study(study_name="s", storage=storage)
+    done = study.ask()
+    study.tell(done, 1.0)
+    study.ask()  # left running by a launcher that died
+
+    def continued():
+        impl = types.SimpleNamespace(storage=storage, study_name="s", n_trials=5, job_idx=0, sampler=None)
+        continue_study(impl)
+        return impl
+
+    assert continued().n_trials == 4  # one finished
+    optuna.load_study(study_name="s", storage=storage).ask()  # the re-queued trial starts; its launcher dies too
+    impl = continued()
+    assert impl.n_trials == 4 and impl.job_idx == 3  # still one finished; nothing overwritten

@@ -19,9 +19,13 @@ import logging
 import warnings
 from pathlib import Path
 
-from hydra_plugins.hydra_optuna_sweeper.optuna_sweeper import OptunaSweeper
+try:  # the `sweep` extra; without it there is nothing to register (Hydra imports every plugin module)
+    from hydra_plugins.hydra_optuna_sweeper.optuna_sweeper import OptunaSweeper
+except ImportError:
+    OptunaSweeper = None
 
 log = logging.getLogger("rlgrad")
+REQUEUED = "rlgrad_requeued"  # user attribute of a trial a dead launcher left running
 
 
 def _sqlite_file(storage: str) -> Path | None:
@@ -48,10 +52,13 @@ def continue_study(impl) -> None:
         return
     trials = study.get_trials(deepcopy=False)
     left_running = [t for t in trials if t.state == TrialState.RUNNING]
-    finished = sum(t.state in (TrialState.COMPLETE, TrialState.PRUNED, TrialState.FAIL) for t in trials)
+    # A trial cut short by a dead launcher is queued again: it counts once it has run, not twice.
+    finished = sum(t.state in (TrialState.COMPLETE, TrialState.PRUNED, TrialState.FAIL)
+                   and not t.user_attrs.get(REQUEUED) for t in trials)
     with warnings.catch_warnings():  # enqueue_trial is "experimental" in optuna 2.10
         warnings.simplefilter("ignore")
         for trial in left_running:
+            optuna.trial.Trial(study, trial._trial_id).set_user_attr(REQUEUED, True)
             study.tell(trial.number, state=TrialState.FAIL)
             study.enqueue_trial(trial.params)
     impl.n_trials = max(0, impl.n_trials - finished)
@@ -89,9 +96,11 @@ def _reseed(sampler, seed: int | None, trials_so_far: int) -> None:
         owner._rng = np.random.RandomState((state + offset) % 2**32)
 
 
-class ResumableOptunaSweeper(OptunaSweeper):
-    """hydra-optuna-sweeper's sweeper that continues a study it finds in its storage."""
+if OptunaSweeper is not None:
 
-    def sweep(self, arguments: list[str]) -> None:
-        continue_study(self.sweeper)
-        return super().sweep(arguments)
+    class ResumableOptunaSweeper(OptunaSweeper):
+        """hydra-optuna-sweeper's sweeper that continues a study it finds in its storage."""
+
+        def sweep(self, arguments: list[str]) -> None:
+            continue_study(self.sweeper)
+            return super().sweep(arguments)

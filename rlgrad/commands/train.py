@@ -21,6 +21,7 @@ from hydra.experimental.callback import Callback
 from omegaconf import DictConfig
 
 from rlgrad import rundir
+from rlgrad.atomic import atomic_write
 from rlgrad.commands.report import iqm
 from rlgrad.config import CONFIG_DIR, env_spec, group_options, suggest_key, validate
 from rlgrad.errors import (
@@ -220,26 +221,46 @@ AGGREGATES = {"mean": lambda v: float(np.mean(v)), "min": lambda v: float(np.min
 
 def run_trial(config, trial_dir: Path):
     """``trial_seeds=N``: seeds ``seed .. seed+N-1``, each a complete run in ``seed_<s>/``; the
-    trial's value is their ``trial_aggregate`` of ``optimized_metric``, written to ``trial.json``."""
+    trial's value is their ``trial_aggregate`` of ``optimized_metric``, written to ``trial.json``.
+
+    Every seed runs even if an earlier one fails (diverges, say); the trial then fails with the
+    first seed's error, as a one-seed job would, and ``trial.json`` records every seed's status.
+    It is there from the start, so ``rlgrad report`` sees a trial directory, not a run, at any time.
+    """
     from rlgrad.train import train
 
-    summaries = {}
-    for seed in range(config.seed, config.seed + config.trial_seeds):
+    seeds = list(range(config.seed, config.seed + config.trial_seeds))
+    write_trial_record(trial_dir, {"seeds": seeds, "statuses": []})
+    summaries, failures = {}, []
+    for seed in seeds:
         seed_config = copy.deepcopy(config)
         seed_config.seed, seed_config.trial_seeds = seed, 1
         seed_dir = trial_dir / f"{rundir.TRIAL_RUN_PREFIX}{seed}"
-        summaries[seed] = train(seed_config, seed_dir)
+        try:
+            summaries[seed] = train(seed_config, seed_dir)
+        except TrainingFailed as exc:  # the seed's summary says how it failed; the others still run
+            failures.append(exc)
+            summaries[seed] = rundir.read_summary(seed_dir) or {"status": "failed"}
+            continue
         print_outcome(summaries[seed], seed_dir)
-    record = {"seeds": list(summaries), "statuses": [s["status"] for s in summaries.values()]}
-    if config.optimized_metric is not None:
+    record = {"seeds": seeds, "statuses": [s["status"] for s in summaries.values()]}
+    if config.optimized_metric is not None and not failures:
         values = [objective(s, config) for s in summaries.values()]
         value = AGGREGATES[config.trial_aggregate](values)
         record |= {"metric": config.optimized_metric, "aggregate": config.trial_aggregate, "values": values,
                    "value": value}
         print(f"trial {shown_path(trial_dir)}: {config.trial_aggregate} {config.optimized_metric} over "
               f"{len(values)} seeds = {value:.4g} ({', '.join(f'{v:.4g}' for v in values)})", flush=True)
-    (trial_dir / rundir.TRIAL).write_text(json.dumps(record, indent=2) + "\n")
+    write_trial_record(trial_dir, record)
+    if failures:
+        raise failures[0]
     return record.get("value", record)
+
+
+def write_trial_record(trial_dir: Path, record: dict) -> None:
+    trial_dir.mkdir(parents=True, exist_ok=True)
+    text = json.dumps(record, indent=2) + "\n"
+    atomic_write(trial_dir / rundir.TRIAL, lambda f: f.write(text.encode()))
 
 
 def shown_path(path: Path) -> Path:

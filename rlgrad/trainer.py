@@ -332,19 +332,21 @@ class Trainer:
             self.log_row()
         if save:
             self.checkpoints.save_last(self.payload())
-        if self.sinks is not None:
-            try:
-                self.sinks.finish(self.config, summary)
-            finally:
-                self.sinks.close()
-        if self.progress is not None:
-            self.progress.close()
-        rundir.write_summary(self.run_dir, summary)
-        self.note(f"{status} at step {summary['env_steps']:,} after {summary['wall_seconds']:.1f} s"
-                  + (f": {error}" if error else ""))
-        if self.run_log is not None:
-            self.run_log.close()
-            self.run_log = None
+        try:
+            if self.sinks is not None:
+                try:
+                    self.sinks.finish(self.config, summary)
+                finally:
+                    self.sinks.close()
+            rundir.write_summary(self.run_dir, summary)
+            self.note(f"{status} at step {summary['env_steps']:,} after {summary['wall_seconds']:.1f} s"
+                      + (f": {error}" if error else ""))
+        finally:  # also when a strict tracker or a full disk fails here: no handler outlives the run
+            if self.progress is not None:
+                self.progress.close()
+            if self.run_log is not None:
+                self.run_log.close()
+                self.run_log = None
         if self.on_summary is not None:
             self.on_summary(summary)
         return summary

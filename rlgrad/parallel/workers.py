@@ -298,7 +298,7 @@ def _worker_main(target, rank: int, nprocs: int, conn, parent_pid: int, args: tu
             traceback.print_exc()
     finally:
         report.result = link.result
-        # The report first: leaving the group makes the peers fail, and the parent must know why.
+        # The report first: the parent must know why before it sees this process gone and stops the others.
         with contextlib.suppress(OSError, ValueError):
             conn.send(report)
             conn.close()

@@ -64,11 +64,9 @@ class Sinks:
                 if not getattr(sink, "tracker", False):
                     raise  # the run's own files: a full disk is the run's failure
                 if self.strict:
-                    raise TrainingFailed(f"logger {sink.name} failed ({type(exc).__name__}: "
-                                         f"{str(exc).splitlines()[0] if str(exc) else ''}); logger.strict=true") from exc
-                log.warning("logger %s failed and is dropped for the rest of the run (%s: %s); "
-                            "logger.strict=true makes this an error", sink.name, type(exc).__name__,
-                            str(exc).splitlines()[0] if str(exc) else "")
+                    raise TrainingFailed(f"logger {sink.name} failed ({first_line(exc)}); logger.strict=true") from exc
+                log.warning("logger %s failed and is dropped for the rest of the run (%s); "
+                            "logger.strict=true makes this an error", sink.name, first_line(exc))
                 self.sinks.remove(sink)
                 with_close = getattr(sink, "close", None)
                 if with_close is not None:
@@ -170,8 +168,12 @@ def build_sinks(config, run_dir: Path, resume_step: int | None = None, saved: di
         sinks.append(CsvSink(run_dir, resume_step))
     if chosen.tensorboard:
         sinks.append(TensorBoardSink(run_dir, resume_step))
-    for name in trackers:
-        sink = _start_tracker(name, config, Path(run_dir), resume_step, saved, chosen.strict)
-        if sink is not None:
-            sinks.append(sink)
+    try:
+        for name in trackers:
+            sink = _start_tracker(name, config, Path(run_dir), resume_step, saved, chosen.strict)
+            if sink is not None:
+                sinks.append(sink)
+    except BaseException:  # a strict tracker that could not start: close what was opened
+        Sinks(sinks, strict=chosen.strict).close()
+        raise
     return Sinks(sinks, strict=chosen.strict)

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import torch
 
-from conftest import compose_config, run_cli, run_main
+from conftest import compose_config, run_main
 from rlgrad import checkpoint
 from rlgrad.artifacts import load_trained_policy
 from rlgrad.commands.eval import eval_command
@@ -43,8 +43,8 @@ def test_deterministic_eval_twice_gives_the_same_result(run_dir, capsys):
     assert saved["returns"] == second["returns"] and saved["deterministic"] is True and saved["seed"] == 3
 
 
-def test_eval_cli_records_a_video_with_the_return_in_its_name(run_dir):
-    result = run_cli("eval", str(run_dir), "episodes=2", "checkpoint=last", "video=true", timeout=120)
+def test_eval_cli_records_a_video_with_the_return_in_its_name(run_dir, capsys):
+    result = run_main(capsys, "eval", str(run_dir), "episodes=2", "checkpoint=last", "video=true")
     assert result.returncode == 0, result.stderr[-2000:]
     videos = list((run_dir / "videos").glob("last_*_return_*"))
     assert len(videos) == 1 and videos[0].suffix in (".mp4", ".gif")

@@ -11,7 +11,7 @@ import pytest
 import yaml
 from hydra import compose, initialize_config_dir
 
-from conftest import CONFIG_DIR, compose_config, run_cli
+from conftest import CONFIG_DIR, compose_config, run_cli, run_main
 
 SMOKE = ("experiment=smoke", "progress=none")
 
@@ -97,7 +97,7 @@ def test_joblib_launcher_config_composes():
     assert cfg.hydra.launcher.n_jobs == 2 and cfg.torch_threads == 1
 
 
-def test_trial_seeds_run_every_seed_and_return_their_aggregate(tmp_path):
+def test_trial_seeds_run_every_seed_and_return_their_aggregate(tmp_path, capsys):
     sweep = tmp_path / "sweep"
     result = run_cli("train", "-m", *SMOKE, "total_steps=400", "eval.every_steps=0", "algo.lr=0.001,0.002",
                      "trial_seeds=3", "optimized_metric=final_eval_return", "trial_aggregate=min",
@@ -112,7 +112,7 @@ def test_trial_seeds_run_every_seed_and_return_their_aggregate(tmp_path):
         seeds = {summaries(sweep / job)[f"seed_{s}"]["seed"] for s in (0, 1, 2)}
         assert seeds == {0, 1, 2}  # each sub-run its own seed, its own summary
     # rlgrad report groups each trial's seeds.
-    report = run_cli("report", str(sweep), "plot=false")
+    report = run_main(capsys, "report", str(sweep), "plot=false")
     assert report.returncode == 0, report.stderr
     assert "6 runs in 2 groups" in report.stdout and "3/3" in report.stdout
 

@@ -6,7 +6,7 @@ import re
 import pytest
 import torch
 
-from conftest import compose_config, learning_rows, read_csv, run_cli
+from conftest import compose_config, learning_rows, read_csv, run_cli, run_main
 from rlgrad.train import train
 
 SUMMARY_KEYS = {"status", "algo", "env", "seed", "env_steps", "episodes", "wall_seconds", "final_eval_return",
@@ -57,9 +57,9 @@ def test_stop_return_ends_the_run_as_solved(tmp_path):
     assert summary["best_eval_return"] >= 5
 
 
-def test_cli_run_directory(tmp_path):
+def test_cli_run_directory(tmp_path, capsys):
     run_dir = tmp_path / "run"
-    result = run_cli("train", "algo=a2c", "experiment=smoke", f"hydra.run.dir={run_dir}")
+    result = run_main(capsys, "train", "algo=a2c", "experiment=smoke", f"hydra.run.dir={run_dir}")
     assert result.returncode == 0, result.stderr
     assert f"run directory: {run_dir}" in result.stdout
     assert "final evaluation return:" in result.stdout

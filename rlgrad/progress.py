@@ -60,7 +60,7 @@ def fit_line(fields: dict[str, str], fraction: float, width: int) -> str:
 class Progress:
     """A live bar on a terminal; plain log lines (at most one per ``every_seconds``) elsewhere."""
 
-    def __init__(self, total_steps: int, mode: str = "auto", start_step: int = 0, every_seconds: float = 5.0,
+    def __init__(self, total_steps: int, mode: str = "auto", every_seconds: float = 5.0,
                  stream=None):
         self.stream = stream or sys.stdout
         if mode == "auto":

@@ -173,7 +173,7 @@ class Trainer:
         if self.is_main:
             self.sinks = build_sinks(cfg, self.run_dir, step if resume_payload is not None else None,
                                      self.saved_sinks)
-            self.progress = Progress(cfg.total_steps, cfg.progress, start_step=step)
+            self.progress = Progress(cfg.total_steps, cfg.progress)
             self.run_log = RunLog(self.run_dir)
             start = f"resumed at step {step:,}" if resume_payload is not None else "started"
             self.note(f"{start}: {cfg.algo.name} on {cfg.env.id} ({cfg.env.vectorization}, {cfg.env.num_envs} envs "

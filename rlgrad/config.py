@@ -125,6 +125,9 @@ ALGO_SCHEMA_NODES = {"reinforce": ReinforceConfig, "actor_critic": ActorCriticCo
 class ParallelConfig:
     mode: str = "none"  # none (one process) | sync (averaged gradients) | async (Hogwild, shared model)
     workers: int = 1  # learning processes, each with env.num_envs envs; torchrun's world size wins
+    # How this machine's workers start: auto (fork for CPU workers on Linux: they inherit the
+    # imported torch instead of importing it again, about a second; spawn otherwise) | fork | spawn
+    start_method: str = "auto"
 
 
 @dataclass
@@ -204,6 +207,7 @@ CHOICES = {
     "algo.lr_schedule": ("constant", "linear"),
     "algo.returns": ("reward_to_go", "book"),
     "parallel.mode": ("none", "sync", "async"),
+    "parallel.start_method": ("auto", "fork", "spawn"),
     "wandb.mode": ("online", "offline", "disabled"),
     "trial_aggregate": ("mean", "iqm", "min"),
     "device": ("cpu", "cuda", "auto"),

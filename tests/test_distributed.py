@@ -5,6 +5,7 @@ algorithm in every layout, and learning."""
 
 import hashlib
 import json
+import logging
 import os
 import signal
 import subprocess
@@ -18,6 +19,7 @@ import gymnasium as gym
 import pytest
 import torch
 import torch.distributed as dist
+import torch.multiprocessing as mp
 
 from conftest import ROOT, SMOKE, compose_config, learning_rows
 from rlgrad import checkpoint
@@ -30,7 +32,7 @@ from rlgrad.parallel import world as world_module
 from rlgrad.parallel.launch import launch
 from rlgrad.parallel.sync import join_world
 from rlgrad.parallel.torchrun import is_secondary_rank, secondary_rank_overrides
-from rlgrad.parallel.workers import WorkerGroup, warn_if_oversubscribed
+from rlgrad.parallel.workers import WorkerGroup, start_method, warn_if_oversubscribed
 from rlgrad.parallel.world import SharedMemorySum, SharedSlots
 from rlgrad.rollout import EpisodeStats, Rollout
 from rlgrad.stats import UpdateStats
@@ -53,19 +55,19 @@ def store(nprocs: int = 2) -> dist.TCPStore:
 def rendezvous(kind: str, nprocs: int = 2):
     """(what the workers get, what this process keeps alive, the group's on_failure) for ``kind``."""
     if kind == "shared":
-        slots = SharedSlots.create(nprocs, WorkerGroup.context())
+        slots = SharedSlots.create(nprocs, mp.get_context("spawn"))
         return slots, slots, slots.abort
     holder = store(nprocs)
     return holder.port, holder, None
 
 
-def run_group(target, *args, nprocs=2, on_failure=None) -> dict:
-    """Run ``target`` in ``nprocs`` spawned workers; {rank: the message it sent}.
+def run_group(target, *args, nprocs=2, on_failure=None, method="spawn") -> dict:
+    """Run ``target`` in ``nprocs`` workers; {rank: the message it sent}.
 
     Messages hold numpy arrays, not tensors: torch would pass a tensor's shared memory, which
     needs the sender alive until the message is read.
     """
-    group = WorkerGroup(target, args, nprocs, on_failure=on_failure)
+    group = WorkerGroup(target, args, nprocs, on_failure=on_failure, method=method)
     group.start()
     try:
         return dict(group.join(timeout=60))
@@ -281,7 +283,7 @@ def test_a_raising_worker_stops_the_group(kind):
 def test_shared_memory_sum_in_chunks_and_rounds(monkeypatch):
     """Two ranks (threads here) sum vectors longer than a round's chunk, round after round."""
     monkeypatch.setattr(world_module, "SHARED_CHUNK", 4)
-    slots = SharedSlots.create(2, WorkerGroup.context())
+    slots = SharedSlots.create(2, mp.get_context("spawn"))
     sums = [SharedMemorySum(slots, rank) for rank in (0, 1)]
     results = {}
 
@@ -303,7 +305,7 @@ def test_shared_memory_sum_in_chunks_and_rounds(monkeypatch):
 
 
 def test_a_rank_waiting_for_a_lost_peer_stops_when_the_launcher_aborts():
-    slots = SharedSlots.create(2, WorkerGroup.context())
+    slots = SharedSlots.create(2, mp.get_context("spawn"))
     lonely = SharedMemorySum(slots, 0)  # rank 1 never arrives
     threading.Timer(0.3, slots.abort).start()  # what the launcher does once a worker has failed
     start = time.monotonic()
@@ -349,14 +351,15 @@ def alive(pid: int) -> bool:
 
 
 def worker_pids(parent: int) -> list[int]:
-    """The spawned workers of a run (not multiprocessing's resource tracker)."""
+    """The workers of a run: the descendants that lead their own process group (every worker
+    does, forked or spawned; multiprocessing's resource tracker does not)."""
     pids = []
     for pid in descendants(parent):
         try:
-            cmdline = Path(f"/proc/{pid}/cmdline").read_bytes()
+            fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
         except OSError:
             continue
-        if b"spawn_main" in cmdline:
+        if int(fields[2]) == pid:  # the process group id
             pids.append(pid)
     return sorted(pids)
 
@@ -490,6 +493,57 @@ def test_config_checks_and_oversubscription_warning(caplog):
     with caplog.at_level("WARNING", logger="rlgrad"):
         assert warn_if_oversubscribed(3, cores=2)
     assert "parallel.workers=3 is more than the 2 CPU core(s)" in caplog.text
+
+
+def test_start_method_forks_cpu_workers_on_linux_only():
+    assert start_method("auto", "cpu") == ("fork" if sys.platform.startswith("linux") else "spawn")
+    assert start_method("auto", "cuda") == "spawn"  # a forked child cannot use its parent's CUDA context
+    assert start_method("spawn", "cpu") == "spawn"
+    assert start_method("auto", "cpu", torch_threads=2) == "spawn"  # OpenMP's pool does not survive a fork
+    with pytest.raises(ConfigError, match="fork is not safe with torch_threads=2"):
+        start_method("fork", "cpu", torch_threads=2)
+    assert start_method("auto", "cpu", tracker_threads=True) == "spawn"  # an async run's MLflow / W&B threads
+    with pytest.raises(ConfigError, match="parallel.start_method=fork is not safe with device=cuda: use "
+                                          "parallel.start_method=spawn"):
+        start_method("fork", "cuda")
+    with pytest.raises(ConfigError, match="parallel.start_method='forkserver' is not allowed"):
+        load_config(compose_config(*DA2C, "parallel.start_method=forkserver"))
+
+
+def _inherited_state(rank, nprocs, link) -> None:
+    link.send({"handlers": [type(h).__name__ for h in logging.getLogger().handlers],
+               "rlgrad_handlers": len(logging.getLogger("rlgrad").handlers),
+               "sigint_default": signal.getsignal(signal.SIGINT) is signal.default_int_handler,
+               "sigterm_default": signal.getsignal(signal.SIGTERM) == signal.SIG_DFL})
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="fork start: Linux only")
+def test_a_forked_worker_keeps_none_of_the_launchers_log_files_or_signal_handlers(tmp_path):
+    job_log = logging.FileHandler(tmp_path / "train.log")  # as Hydra's job log and the run's train.log
+    logging.getLogger().addHandler(job_log)
+    logging.getLogger("rlgrad").addHandler(job_log)
+    previous = signal.signal(signal.SIGTERM, lambda *_: None)  # as the launcher's forwarding handler
+    try:
+        messages = run_group(_inherited_state, method="fork")
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+        logging.getLogger().removeHandler(job_log)
+        logging.getLogger("rlgrad").removeHandler(job_log)
+        job_log.close()
+    for rank in (0, 1):
+        assert messages[rank] == {"handlers": ["StreamHandler"], "rlgrad_handlers": 0, "sigint_default": True,
+                                  "sigterm_default": True}, rank
+    assert (tmp_path / "train.log").read_text() == ""
+
+
+def test_forked_and_spawned_sync_workers_make_the_same_run(tmp_path):
+    """The start method is an implementation detail: the run's metrics are the same bits."""
+    for method in ("fork", "spawn"):
+        summary = train(compose_config(*DA2C, f"parallel.start_method={method}", "total_steps=1200",
+                                       "eval.every_steps=600", "eval.episodes=2"), tmp_path / method)
+        assert summary["status"] == "completed" and summary["workers"] == 2
+    for name in ("metrics.csv", "eval.csv", "episodes.csv"):
+        assert learning_rows(tmp_path / "fork" / name) == learning_rows(tmp_path / "spawn" / name), name
 
 
 # With test_two_workers_learn_cartpole below (nstep sync, reinforce async, A2C both): every

@@ -40,6 +40,9 @@ BAD_TRAIN_ARGS = [
     (["algo.lr_schedule=cosine"], "algo.lr_schedule='cosine' is not allowed: choose one of constant, linear"),
     (["hparams_search=a2c"], "unknown hparams_search 'a2c': choose one of a2c_cartpole"),
     (["parallel=mpi"], "unknown parallel 'mpi': choose one of async, none, sync"),
+    (["algo=da2c", "parallel.start_method=fork", "torch_threads=2"],
+     "parallel.start_method=fork is not safe with torch_threads=2 (OpenMP's threads do not survive a fork): "
+     "use parallel.start_method=spawn"),
     (["logger=[csv,mlflw]"], "unknown logger 'mlflw': choose one of"),
     (["env=MountainCar-v0"], "it is a gymnasium id, use env.id=MountainCar-v0"),
     (["alg=a2c"], "did you mean the config group algo=a2c?"),

@@ -39,7 +39,7 @@ from rlgrad.config import TrainConfig
 from rlgrad.envs import env_spaces
 from rlgrad.errors import ConfigError, RunInterrupted, WorkerFailed
 from rlgrad.learner import Learner
-from rlgrad.parallel.workers import FAILURE_GRACE, READY, WorkerGroup, WorkerLink
+from rlgrad.parallel.workers import FAILURE_GRACE, READY, WorkerGroup, WorkerLink, start_method
 from rlgrad.stats import UpdateStats
 from rlgrad.trainer import Trainer
 
@@ -94,11 +94,13 @@ class HogwildLearner:
         self.policy = build_policy(config.model, observation_space, action_space, config.algo)
         self.policy.share_memory()
         self.optimizer = build_optimizer(config.algo, self.policy.parameters())
-        ctx = mp.get_context("spawn")
+        method = start_method(config.parallel.start_method, "cpu", config.torch_threads,
+                              tracker_threads=config.logger.mlflow or config.logger.wandb)
+        ctx = mp.get_context(method)
         self.global_steps = ctx.Value("q", 0)
         self.stop_event = ctx.Event()
         self.group = WorkerGroup(_worker, (config, self.policy, self.optimizer.share_memory(), self.global_steps,
-                                           self.stop_event), self.workers, label="async worker")
+                                           self.stop_event), self.workers, label="async worker", method=method)
         self.reported = 0  # steps the reports have counted so far
         self.waiting = UpdateStats()  # reports that came while the workers were starting
 

@@ -1,4 +1,4 @@
-"""Sync runs launched on this machine: ``parallel.workers`` spawned ranks, averaged gradients.
+"""Sync runs launched on this machine: ``parallel.workers`` ranks it starts, averaged gradients.
 
 Every rank is a full learner with its own envs and an identical replica of the policy (same seed,
 same initial weights, env seeds offset by rank); each update's one exchange averages the
@@ -17,12 +17,13 @@ from datetime import timedelta
 from pathlib import Path
 
 import torch.distributed as dist
+import torch.multiprocessing as mp
 
 from rlgrad import rundir
 from rlgrad.build import resolve_device
 from rlgrad.config import TrainConfig, to_container
 from rlgrad.errors import RunInterrupted, WorkerFailed
-from rlgrad.parallel.workers import WorkerGroup, WorkerLink, forwarding_signals, pin_gloo_to_loopback
+from rlgrad.parallel.workers import WorkerGroup, WorkerLink, forwarding_signals, pin_gloo_to_loopback, start_method
 from rlgrad.parallel.world import SharedSlots, SyncWorld, init_local, init_shared
 from rlgrad.trainer import train_rank
 
@@ -58,8 +59,10 @@ def launch(config: TrainConfig, run_dir: Path, resume_payload: dict | None = Non
     """Spawn the ranks; returns rank 0's summary (or raises how the run ended)."""
     workers = config.parallel.workers
     on_failure = None
-    if resolve_device(config.device).type == "cpu":
-        rendezvous = SharedSlots.create(workers, WorkerGroup.context())
+    device_type = resolve_device(config.device).type
+    method = start_method(config.parallel.start_method, device_type, config.torch_threads)
+    if device_type == "cpu":
+        rendezvous = SharedSlots.create(workers, mp.get_context(method))
         on_failure = rendezvous.abort  # a rank waiting for the failed one stops waiting
     else:
         # The parent holds the rendezvous store: its port is bound before any worker needs it.
@@ -67,7 +70,7 @@ def launch(config: TrainConfig, run_dir: Path, resume_payload: dict | None = Non
                               timeout=timedelta(seconds=60))
         rendezvous = store.port
     group = WorkerGroup(_rank, (rendezvous, config, str(run_dir), resume_payload), workers, label="sync worker",
-                        on_failure=on_failure)
+                        on_failure=on_failure, method=method)
     with forwarding_signals(group):  # also around close(): a late Ctrl-C must not orphan a worker
         try:
             group.start()

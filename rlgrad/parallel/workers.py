@@ -1,7 +1,8 @@
-"""Worker processes on this machine: spawned, watched together, stopped together.
+"""Worker processes on this machine: started, watched together, stopped together.
 
-Workers are started with the ``spawn`` method (never fork a process that holds torch threads),
-each in its own process group, so a terminal's Ctrl-C reaches only the launching process, which
+Workers start by ``fork`` where that is safe (one-thread CPU workers on Linux: see
+:func:`start_method`; a forked worker drops the log and signal handlers it inherits) and by
+``spawn`` otherwise. Each runs in its own process group, so a terminal's Ctrl-C reaches only the launching process, which
 forwards SIGINT/SIGTERM once to every worker (:func:`forwarding_signals`). Each worker has a pipe
 to the launcher: its target may send any picklable message on it, and the wrapper sends a
 :class:`FinalReport` at the end (done / interrupted / the exception, and the target's result).
@@ -68,18 +69,21 @@ class _Exit:
 
 
 class WorkerGroup:
-    """``nprocs`` spawned processes running ``target(rank, nprocs, link, *args)``, watched together.
+    """``nprocs`` processes running ``target(rank, nprocs, link, *args)``, watched together.
 
     ``poll`` / ``join`` return the messages the targets sent; a worker that raises, exits
     non-zero without having been interrupted, or dies makes them stop the others and raise
     :class:`WorkerFailed` (or ``ConfigError`` for a user error found in a worker).
     """
 
-    def __init__(self, target, args: tuple = (), nprocs: int = 2, label: str = "worker", on_failure=None):
-        """``on_failure()``: called once when a failure is established, before the others are stopped."""
+    def __init__(self, target, args: tuple = (), nprocs: int = 2, label: str = "worker", on_failure=None,
+                 method: str = "spawn"):
+        """``on_failure()``: called once when a failure is established, before the others are stopped.
+        ``method``: the multiprocessing start method (:func:`start_method`)."""
         self.target, self.args, self.nprocs, self.label = target, args, nprocs, label
         self.on_failure = on_failure
-        self.ctx = self.context()
+        self.method = method
+        self.ctx = mp.get_context(method)
         self.procs: list = []
         self.conns: list = []
         self.exits: dict[int, _Exit] = {}
@@ -90,17 +94,13 @@ class WorkerGroup:
         self.signals: list[int] = []
         self.failure_seen: float | None = None
 
-    @staticmethod
-    def context():
-        """The multiprocessing context of the workers (for locks and queues passed to them)."""
-        return mp.get_context("spawn")
-
     def start(self) -> None:
         parent_pid = os.getpid()
         for rank in range(self.nprocs):
             reader, writer = self.ctx.Pipe(duplex=False)
             proc = self.ctx.Process(target=_worker_main, name=f"{self.label} {rank}",
-                                    args=(self.target, rank, self.nprocs, writer, parent_pid, self.args))
+                                    args=(self.target, rank, self.nprocs, writer, parent_pid, self.args,
+                                          self.method == "fork"))
             proc.start()
             writer.close()  # the worker holds the only write end: EOF on the reader means it is gone
             self.procs.append(proc)
@@ -272,8 +272,50 @@ def forwarding_signals(group: WorkerGroup):
             signal.signal(signum, old)
 
 
-def _worker_main(target, rank: int, nprocs: int, conn, parent_pid: int, args: tuple) -> None:
-    """A spawned worker: run ``target``, send the final report, leave the process group, exit."""
+def start_method(requested: str, device_type: str, torch_threads: int = 1, tracker_threads: bool = False) -> str:
+    """The start method of this machine's workers for ``parallel.start_method=requested``.
+
+    ``auto`` forks CPU workers on Linux that run torch on one thread (the default): a forked
+    worker has torch and rlgrad imported already (a spawned one imports them again, about a
+    second on a small machine, in every worker). Fork is never used for CUDA (a forked child
+    cannot use its parent's CUDA context), off Linux (macOS's system libraries are not fork-safe;
+    Windows has no fork), with ``torch_threads`` > 1 (OpenMP's thread pool does not survive a
+    fork: a forked worker's first threaded op can hang if the launcher ever ran one), nor when
+    the launcher already runs a tracker's threads (``tracker_threads``: an async run with MLflow
+    or W&B; a lock one of them held at the fork would stay locked in the worker)."""
+    why = None
+    if device_type != "cpu":
+        why = f"device={device_type}"
+    elif not sys.platform.startswith("linux"):
+        why = f"this platform ({sys.platform})"
+    elif torch_threads != 1:
+        why = f"torch_threads={torch_threads} (OpenMP's threads do not survive a fork)"
+    elif tracker_threads:
+        why = "parallel=async and logger=mlflow or wandb (their threads run in the launching process)"
+    if why is None:
+        return "fork" if requested == "auto" else requested
+    if requested == "fork":
+        raise ConfigError(f"parallel.start_method=fork is not safe with {why}: "
+                          f"use parallel.start_method=spawn (or auto)")
+    return "spawn"
+
+
+def _forget_the_parents_state() -> None:
+    """What a forked worker must not keep of its launcher: the log handlers (Hydra's job log,
+    the run's train.log: a worker logs to stderr only, as a spawned one does) and the signal
+    handlers (the launcher's forwarding or its trainer's), until the worker installs its own."""
+    for logger in [logging.getLogger(), *logging.Logger.manager.loggerDict.values()]:
+        if isinstance(logger, logging.Logger):
+            for handler in list(logger.handlers):
+                logger.removeHandler(handler)  # not closed: the launcher's copy is still in use
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+
+
+def _worker_main(target, rank: int, nprocs: int, conn, parent_pid: int, args: tuple, forked: bool = False) -> None:
+    """A worker: run ``target``, send the final report, leave the process group, exit."""
+    if forked:
+        _forget_the_parents_state()
     with contextlib.suppress(OSError, AttributeError):
         os.setpgid(0, 0)  # the terminal's Ctrl-C goes to the parent, which forwards it once
     logging.basicConfig(level=logging.INFO, stream=sys.stderr,

@@ -108,6 +108,7 @@ def main() -> None:
         "solved": solved,
         "solved_at_step": steps if solved else None,  # training stops at the evaluation that solved it
         "best_eval_return": None if eval_cb is None else float(eval_cb.best_mean_reward),
+        "final_eval_return": None if eval_cb is None else float(eval_cb.last_mean_reward),
         "evaluations": 0 if eval_cb is None else eval_cb.n_calls // eval_cb.eval_freq,
         "learn_seconds": learn_seconds,
         "sps": steps / learn_seconds,

@@ -11,8 +11,9 @@ launches the workers), one at a time:
 - throughput: ``--throughput-steps`` env steps with evaluation off; training steps/s is the run's
   env steps (every worker's) over its wall time, worker start-up excluded.
 - time-to-solve: until the deterministic 20-episode evaluation mean reaches 475 (evaluation every
-  5,000 steps, its time counted), as in benchmarks/time_to_solve.py. Start-up (spawning the
-  workers, importing torch in them) is reported apart.
+  5,000 steps, its time counted), as in benchmarks/time_to_solve.py. Start-up (starting the
+  workers and building their envs and policies) is reported apart, and added in the last column:
+  the time a user waits for the solve once the config is composed.
 
 ``env.num_envs`` is per worker, so 2 workers step twice as many envs per update as 1. workers=1 in
 sync mode is plain A2C in this process (nothing to all-reduce). The load average is printed: other
@@ -67,7 +68,7 @@ def main() -> None:
         for mode in args.modes.split(","):
             for workers in (int(w) for w in args.workers.split(",")):
                 base = [*COMMON, f"parallel={mode}", f"parallel.workers={workers}", *args.overrides]
-                sps, solved, steps, seconds, startup = [], [], [], [], []
+                sps, solved, steps, seconds, startup, total = [], [], [], [], [], []
                 for seed in range(args.seeds):
                     name = f"{mode}-{workers}-{seed}"
                     t = run([*base, f"seed={seed}", f"total_steps={args.throughput_steps}", "eval.every_steps=0",
@@ -80,20 +81,23 @@ def main() -> None:
                         solved.append(seed)
                         steps.append(s["solved_at_step"])
                         seconds.append(s["solved_at_seconds"])
+                        total.append(s["solved_at_seconds"] + startup[-1])
                     print(f"{mode:5s} workers {workers} seed {seed}: {sps[-1]:>8,.0f} steps/s; "
                           f"{'solved' if ok else 'NOT solved'} at step {s['solved_at_step'] or s['env_steps']:>9,} "
-                          f"in {s['solved_at_seconds'] or s['wall_seconds']:6.1f} s (+{startup[-1]:.1f} s start-up)",
+                          f"in {s['solved_at_seconds'] or s['wall_seconds']:6.2f} s (+{startup[-1]:.2f} s start-up)",
                           flush=True)
                 rows.append((mode, workers, median(sps, ",.0f"), f"{len(solved)}/{args.seeds}",
-                             median(steps, ",.0f"), median(seconds, ".1f"), median(startup, ".1f")))
+                             median(steps, ",.0f"), median(seconds, ".2f"), median(startup, ".2f"),
+                             median(total, ".2f")))
     load_after = os.getloadavg()
 
     print()
     extra = f"; overrides: {' '.join(args.overrides)}" if args.overrides else ""
     print(f"CartPole-v1, algo=da2c (A2C), {available_cores()} CPU cores, env.num_envs per worker{extra}; "
           f"median of {args.seeds} seeds; load average {load_before[0]:.2f} before, {load_after[0]:.2f} after")
-    print("| mode | workers | training steps/s | solved | steps to solve | seconds to solve | start-up s |")
-    print("|---|---|---|---|---|---|---|")
+    print("| mode | workers | training steps/s | solved | steps to solve | seconds to solve | start-up s | "
+          "seconds to solve with start-up |")
+    print("|---|---|---|---|---|---|---|---|")
     for row in rows:
         print("| " + " | ".join(str(x) for x in row) + " |")
 

@@ -12,6 +12,7 @@ its actions from its own stream (:func:`rank_seed`); evaluation ``k`` reseeds it
 
 from __future__ import annotations
 
+import math
 import random
 from dataclasses import dataclass
 
@@ -70,8 +71,21 @@ def eval_seed(seed: int, index: int) -> int:
     return _derived_seed(EVAL_STREAM, seed, index)
 
 
-def build_optimizer(cfg: AlgoConfig, params, state=None) -> Optimizer:
-    return Optimizer(params, cfg.optimizer, cfg.lr, state=state)
+def build_optimizer(cfg: AlgoConfig, params, state=None, lr: float | None = None) -> Optimizer:
+    """``lr``: the base rate if not ``cfg.lr`` (a sync run's :func:`scaled_lr`)."""
+    return Optimizer(params, cfg.optimizer, cfg.lr if lr is None else lr, state=state)
+
+
+def scaled_lr(config: TrainConfig, replicas: int) -> float:
+    """``algo.lr`` for ``replicas`` sync replicas averaging their gradients (``parallel.lr_scaling``).
+
+    >>> from types import SimpleNamespace as NS
+    >>> config = NS(algo=NS(lr=0.002), parallel=NS(lr_scaling="sqrt"))
+    >>> round(scaled_lr(config, 2), 6), scaled_lr(config, 1)
+    (0.002828, 0.002)
+    """
+    factor = {"none": 1.0, "sqrt": math.sqrt(replicas), "linear": float(replicas)}[config.parallel.lr_scaling]
+    return config.algo.lr * factor
 
 
 def build_policy(cfg: ModelConfig, observation_space: gym.Space, action_space: gym.Space,
@@ -82,9 +96,9 @@ def build_policy(cfg: ModelConfig, observation_space: gym.Space, action_space: g
                          reward_clip=getattr(algo, "reward_clip", 10.0))
 
 
-def build_lr_schedule(config: TrainConfig):
-    """``lr_at(global step)`` for ``algo.lr_schedule``."""
-    return lr_schedule(config.algo.lr_schedule, config.algo.lr, config.total_steps)
+def build_lr_schedule(config: TrainConfig, lr: float | None = None):
+    """``lr_at(global step)`` for ``algo.lr_schedule``, from ``lr`` (default ``algo.lr``)."""
+    return lr_schedule(config.algo.lr_schedule, config.algo.lr if lr is None else lr, config.total_steps)
 
 
 @dataclass

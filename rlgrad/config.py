@@ -128,6 +128,9 @@ class ParallelConfig:
     # How this machine's workers start: auto (fork for CPU workers on Linux: they inherit the
     # imported torch instead of importing it again, about a second; spawn otherwise) | fork | spawn
     start_method: str = "auto"
+    # Sync runs average the gradients of W times the samples: algo.lr is multiplied by sqrt(W)
+    # (the square-root rule for adaptive optimizers; parallel=sync sets it), W (linear) or 1 (none).
+    lr_scaling: str = "none"
 
 
 @dataclass
@@ -208,6 +211,7 @@ CHOICES = {
     "algo.returns": ("reward_to_go", "book"),
     "parallel.mode": ("none", "sync", "async"),
     "parallel.start_method": ("auto", "fork", "spawn"),
+    "parallel.lr_scaling": ("none", "sqrt", "linear"),
     "wandb.mode": ("online", "offline", "disabled"),
     "trial_aggregate": ("mean", "iqm", "min"),
     "device": ("cpu", "cuda", "auto"),
@@ -384,8 +388,10 @@ def _apply_da2c_aliases(config: TrainConfig) -> None:
             raise ConfigError(f"algo.workers={algo.workers} is invalid: it must be >= 1 (for example algo.workers=2)")
         if algo.workers is not None:
             config.parallel.workers = algo.workers
-        if algo.mode is not None:
+        if algo.mode is not None and algo.mode != config.parallel.mode:
             config.parallel.mode = algo.mode
+            if algo.mode != "sync":  # the layout's own setting, as parallel=async would have brought it
+                config.parallel.lr_scaling = "none"
         algo.workers, algo.mode = config.parallel.workers, config.parallel.mode
 
 
@@ -496,6 +502,9 @@ def check_values(config: TrainConfig) -> None:
     if parallel.mode == "none" and parallel.workers != 1:
         raise ConfigError(f"parallel.workers={parallel.workers} needs a parallel layout: "
                           f"add parallel=sync or parallel=async")
+    if parallel.mode == "async" and parallel.lr_scaling != "none":
+        raise ConfigError(f"parallel.lr_scaling={parallel.lr_scaling} scales the rate of averaged gradients (parallel=sync); "
+                          f"async workers each apply their own: drop it or use parallel.lr_scaling=none")
 
     env = config.env
     need(env.num_envs >= 1, "env.num_envs", env.num_envs, ">= 1")

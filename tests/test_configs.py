@@ -83,7 +83,8 @@ def test_parallel_layout_is_a_group_for_every_algorithm():
     da2c = load_config(compose_config("algo=da2c"))
     assert (da2c.parallel.mode, da2c.parallel.workers, da2c.env.num_envs) == ("sync", 2, 8)
     old = load_config(compose_config("algo=da2c", "algo.workers=4", "algo.mode=async"))
-    assert (old.parallel.mode, old.parallel.workers) == ("async", 4)
+    assert (old.parallel.mode, old.parallel.workers, old.parallel.lr_scaling) == ("async", 4, "none")
+    assert da2c.parallel.lr_scaling == "sqrt"  # sync averages the gradients of W times the samples
     assert load_config(compose_config("algo=da2c", "parallel=async")).parallel.mode == "async"
 
 

@@ -546,6 +546,20 @@ def test_forked_and_spawned_sync_workers_make_the_same_run(tmp_path):
         assert learning_rows(tmp_path / "fork" / name) == learning_rows(tmp_path / "spawn" / name), name
 
 
+def test_sync_runs_scale_the_learning_rate_by_the_square_root_of_the_workers(tmp_path):
+    """parallel=sync's lr_scaling=sqrt is the run with algo.lr x sqrt(2) typed in, schedule included."""
+    import math
+
+    common = (*DA2C, "total_steps=1200", "eval.every_steps=600", "eval.episodes=2", "algo.lr_schedule=linear")
+    train(compose_config(*common, "algo.lr=0.002"), tmp_path / "scaled")
+    train(compose_config(*common, f"algo.lr={0.002 * math.sqrt(2)!r}", "parallel.lr_scaling=none"), tmp_path / "typed")
+    train(compose_config(*common, "algo.lr=0.002", "parallel.lr_scaling=none"), tmp_path / "unscaled")
+    for name in ("metrics.csv", "eval.csv"):
+        assert learning_rows(tmp_path / "scaled" / name) == learning_rows(tmp_path / "typed" / name), name
+    assert learning_rows(tmp_path / "scaled" / "metrics.csv") != learning_rows(tmp_path / "unscaled" / "metrics.csv")
+    assert "lr 0.00283 = algo.lr 0.002 x sqrt(2)" in (tmp_path / "scaled" / "train.log").read_text()
+
+
 # With test_two_workers_learn_cartpole below (nstep sync, reinforce async, A2C both): every
 # algorithm in every layout.
 @pytest.mark.parametrize("algo, mode", [("reinforce", "sync"), ("nstep", "async")])

@@ -40,6 +40,9 @@ BAD_TRAIN_ARGS = [
     (["algo.lr_schedule=cosine"], "algo.lr_schedule='cosine' is not allowed: choose one of constant, linear"),
     (["hparams_search=a2c"], "unknown hparams_search 'a2c': choose one of a2c_cartpole"),
     (["parallel=mpi"], "unknown parallel 'mpi': choose one of async, none, sync"),
+    (["parallel=async", "parallel.lr_scaling=sqrt"],
+     "parallel.lr_scaling=sqrt scales the rate of averaged gradients (parallel=sync); async workers each apply "
+     "their own: drop it or use parallel.lr_scaling=none"),
     (["algo=da2c", "parallel.start_method=fork", "torch_threads=2"],
      "parallel.start_method=fork is not safe with torch_threads=2 (OpenMP's threads do not survive a fork): "
      "use parallel.start_method=spawn"),

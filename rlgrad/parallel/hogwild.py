@@ -1,7 +1,7 @@
 """Async (Hogwild) runs: one policy and optimizer state in shared memory, workers that update it without locks.
 
 The launching process builds the policy, moves its parameters and the optimizer's state to shared
-memory and spawns ``parallel.workers`` workers. Each worker runs the one
+memory and starts ``parallel.workers`` workers. Each worker runs the one
 :class:`~rlgrad.learner.Learner` update on its own envs, with an optimizer whose state tensors
 are the shared ones, so its steps change the shared weights in place. A shared counter holds the
 global step count (workers stop at ``total_steps``); every ``STATS_EVERY`` seconds a worker pipes
@@ -105,7 +105,7 @@ class HogwildLearner:
         self.waiting = UpdateStats()  # reports that came while the workers were starting
 
     def start(self) -> None:
-        """Spawn the workers (after a resume has loaded the shared state) and wait until they learn."""
+        """Start the workers (after a resume has loaded the shared state) and wait until they learn."""
         self.group.start()
         ready = 0
         while ready < self.workers:

@@ -56,7 +56,7 @@ def _rank(rank: int, nprocs: int, link: WorkerLink, rendezvous, config: TrainCon
 
 
 def launch(config: TrainConfig, run_dir: Path, resume_payload: dict | None = None) -> dict:
-    """Spawn the ranks; returns rank 0's summary (or raises how the run ended)."""
+    """Start the ranks; returns rank 0's summary (or raises how the run ended)."""
     workers = config.parallel.workers
     on_failure = None
     device_type = resolve_device(config.device).type

@@ -2,10 +2,10 @@
 
 Workers start by ``fork`` where that is safe (one-thread CPU workers on Linux: see
 :func:`start_method`; a forked worker drops the log and signal handlers it inherits) and by
-``spawn`` otherwise. Each runs in its own process group, so a terminal's Ctrl-C reaches only the launching process, which
-forwards SIGINT/SIGTERM once to every worker (:func:`forwarding_signals`). Each worker has a pipe
-to the launcher: its target may send any picklable message on it, and the wrapper sends a
-:class:`FinalReport` at the end (done / interrupted / the exception, and the target's result).
+``spawn`` otherwise. Each runs in its own process group, so a terminal's Ctrl-C reaches only the
+launching process, which forwards SIGINT/SIGTERM once to every worker (:func:`forwarding_signals`).
+Each worker has a pipe to the launcher: its target may send any picklable message on it, and the
+wrapper sends a :class:`FinalReport` at the end (done / interrupted / the exception, and the target's result).
 The launcher waits on the pipes and the process sentinels together. When a worker raises or dies
 (even by SIGKILL), the others are told to stop and killed if still alive ``FAILURE_GRACE`` seconds
 later, and :class:`~rlgrad.errors.WorkerFailed` names the worker and its exception, exit code or

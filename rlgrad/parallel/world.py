@@ -131,7 +131,7 @@ SLEEP_SECONDS = 0.0002  # ... then sleeps between checks (a peer evaluating, or 
 
 @dataclass
 class SharedSlots:
-    """What the ranks of a local CPU sync run share; made by the launching process, passed at spawn."""
+    """What the ranks of a local CPU sync run share; made by the launching process, passed to the workers it starts."""
 
     rows: torch.Tensor  # float64 [2, size, SHARED_CHUNK]: two alternating slots, one row per rank
     arrived: torch.Tensor  # int64 [size]: the last round each rank has written

@@ -14,6 +14,10 @@ bootstrap band, every seed as a thin line).
     python benchmarks/zoo.py                          # every env, 5 seeds (about 12 minutes on 2 cores)
     python benchmarks/zoo.py --envs lunarlander --seeds 3 algo.lr=1e-3   # extra Hydra overrides
     python benchmarks/zoo.py --replot                 # table and plots again from results/zoo.json
+    python benchmarks/zoo.py --first-seed 10 --out /tmp/zoo10   # independent seeds, results elsewhere
+
+``--envs`` a subset replaces those envs' rows in an existing ``zoo.json`` / ``zoo.md`` and keeps
+the others'.
 """
 
 from __future__ import annotations
@@ -168,9 +172,23 @@ def main() -> None:
             plot(env, runs, args.out / f"zoo_{env}.png")
             print(f"{env}: mean {rows[-1]['mean']:.1f} ± {rows[-1]['std']:.1f}, IQM {rows[-1]['iqm']:.1f}, worst "
                   f"{rows[-1]['worst']:.1f}; zoo {rows[-1]['zoo_mean']}", flush=True)
+    rows, everything = merge_saved(args.out / "zoo.json", rows, everything)
     (args.out / "zoo.json").write_text(json.dumps({"machine": machine, "rows": rows, "runs": everything}, indent=1))
     (args.out / "zoo.md").write_text(markdown(rows, machine))
     print(markdown(rows, machine))
+
+
+def merge_saved(path: Path, rows: list[dict], runs: list[dict]) -> tuple[list[dict], list[dict]]:
+    """The saved results of the envs not run this time (``--envs`` a subset), with this run's
+    rows and runs in place of theirs; envs in the table's order."""
+    if not path.is_file():
+        return rows, runs
+    saved = json.loads(path.read_text())
+    fresh = {r["env"] for r in rows}
+    rows = [*rows, *(r for r in saved["rows"] if r["env"] not in fresh)]
+    runs = [*runs, *(r for r in saved["runs"] if r["env"] not in fresh)]
+    order = list(ZOO)
+    return sorted(rows, key=lambda r: order.index(r["env"])), sorted(runs, key=lambda r: order.index(r["env"]))
 
 
 if __name__ == "__main__":

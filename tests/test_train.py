@@ -100,6 +100,35 @@ def test_tensorboard_tags(tmp_path):
             "eval/return_mean"} <= tags
 
 
+def test_a_resumed_tensorboard_log_drops_the_old_points_past_the_checkpoint_whatever_the_file_names(tmp_path):
+    """TensorBoard reads event files in name order, and a purge only drops points already read:
+    an old file made in the same second whose pid sorts after ours (99999999 > this pid) must
+    not keep its points past the resume step."""
+    import socket
+
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+    from torch.utils.tensorboard import SummaryWriter
+
+    from rlgrad.sinks.tensorboard import TensorBoardSink
+
+    tb = tmp_path / "tb"
+    old = SummaryWriter(str(tb))
+    for step in range(1, 6):
+        old.add_scalar("losses/loss", float(step), step)
+    old.close()
+    (made,) = tb.glob("events.out.tfevents.*")
+    seconds = made.name.split(".")[3]
+    made.rename(tb / f"events.out.tfevents.{seconds}.{socket.gethostname()}.99999999.9")
+    resumed = TensorBoardSink(tmp_path, resume_step=2)
+    for step in range(3, 6):
+        resumed.log_row({"step": step, "loss": 100.0 + step})
+    resumed.close()
+    events = EventAccumulator(str(tb))
+    events.Reload()
+    assert [(e.step, e.value) for e in events.Scalars("losses/loss")] == [(1, 1.0), (2, 2.0), (3, 103.0),
+                                                                         (4, 104.0), (5, 105.0)]
+
+
 def test_cli_help_lists_commands_and_groups():
     top = run_cli("--help")
     assert top.returncode == 0 and all(c in top.stdout for c in ("train", "eval", "report", "export"))

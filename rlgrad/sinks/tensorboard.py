@@ -8,6 +8,7 @@ are purged, as the CSV rows are.
 
 from __future__ import annotations
 
+import time
 from dataclasses import asdict
 from pathlib import Path
 
@@ -23,6 +24,25 @@ def hparams_of(config) -> dict:
             **{f"model.{k}": v for k, v in asdict(config.model).items() if k != "name"}}
 
 
+def wait_for_a_later_event_file_name(directory: Path) -> None:
+    """Return once a new event file's name sorts after every one in ``directory``.
+
+    TensorBoard reads a directory's event files in name order, and a resumed run's purge of the
+    points past its checkpoint only drops points it has already read. The names are
+    ``events.out.tfevents.<unix seconds>.<host>.<pid>.<writer count>``: a file made in the same
+    second as the newest one can sort before it (pid or count 10 before 9), and then the old
+    points would stay. Waiting for the next second (only a resume within a second of the last
+    writer's start, as in tests) makes the new file's 10-digit time the larger."""
+    newest = 0
+    for path in directory.glob("events.out.tfevents.*"):
+        try:
+            newest = max(newest, int(path.name.split(".")[3]))
+        except (IndexError, ValueError):
+            continue
+    while int(time.time()) <= newest:
+        time.sleep(0.02)
+
+
 class TensorBoardSink:
     name = "tensorboard"
 
@@ -36,6 +56,8 @@ class TensorBoardSink:
         if self._writer is None:
             from torch.utils.tensorboard import SummaryWriter
 
+            if self.purge_step is not None:
+                wait_for_a_later_event_file_name(self.directory)
             self._writer = SummaryWriter(str(self.directory), purge_step=self.purge_step)
         return self._writer
 

@@ -32,7 +32,7 @@ from rlgrad.parallel import world as world_module
 from rlgrad.parallel.launch import launch
 from rlgrad.parallel.sync import join_world
 from rlgrad.parallel.torchrun import is_secondary_rank, secondary_rank_overrides
-from rlgrad.parallel.workers import WorkerGroup, start_method, warn_if_oversubscribed
+from rlgrad.parallel.workers import WorkerGroup, other_threads, start_method, warn_if_oversubscribed
 from rlgrad.parallel.world import SharedMemorySum, SharedSlots
 from rlgrad.rollout import EpisodeStats, Rollout
 from rlgrad.stats import UpdateStats
@@ -502,7 +502,20 @@ def test_start_method_forks_cpu_workers_on_linux_only():
     assert start_method("auto", "cpu", torch_threads=2) == "spawn"  # OpenMP's pool does not survive a fork
     with pytest.raises(ConfigError, match="fork is not safe with torch_threads=2"):
         start_method("fork", "cpu", torch_threads=2)
-    assert start_method("auto", "cpu", tracker_threads=True) == "spawn"  # an async run's MLflow / W&B threads
+    assert other_threads() is None  # this test process runs one thread
+    assert start_method("auto", "cpu", threads=other_threads(trackers=True)) == "spawn"  # async + MLflow / W&B
+    started, release = threading.Event(), threading.Event()
+    helper = threading.Thread(target=lambda: (started.set(), release.wait()), name="notebook-io")
+    helper.start()
+    started.wait()
+    try:
+        assert other_threads() == "other threads running in the launching process (notebook-io)"
+        assert start_method("auto", "cpu", threads=other_threads()) == "spawn"
+        with pytest.raises(ConfigError, match=r"fork is not safe with other threads running in the launching process"):
+            start_method("fork", "cpu", threads=other_threads())
+    finally:
+        release.set()
+        helper.join()
     with pytest.raises(ConfigError, match="parallel.start_method=fork is not safe with device=cuda: use "
                                           "parallel.start_method=spawn"):
         start_method("fork", "cuda")

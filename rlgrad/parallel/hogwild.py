@@ -39,7 +39,7 @@ from rlgrad.config import TrainConfig
 from rlgrad.envs import env_spaces
 from rlgrad.errors import ConfigError, RunInterrupted, WorkerFailed
 from rlgrad.learner import Learner
-from rlgrad.parallel.workers import FAILURE_GRACE, READY, WorkerGroup, WorkerLink, start_method
+from rlgrad.parallel.workers import FAILURE_GRACE, READY, WorkerGroup, WorkerLink, other_threads, start_method
 from rlgrad.stats import UpdateStats
 from rlgrad.trainer import Trainer
 
@@ -95,7 +95,7 @@ class HogwildLearner:
         self.policy.share_memory()
         self.optimizer = build_optimizer(config.algo, self.policy.parameters())
         method = start_method(config.parallel.start_method, "cpu", config.torch_threads,
-                              tracker_threads=config.logger.mlflow or config.logger.wandb)
+                              other_threads(trackers=config.logger.mlflow or config.logger.wandb))
         ctx = mp.get_context(method)
         self.global_steps = ctx.Value("q", 0)
         self.stop_event = ctx.Event()

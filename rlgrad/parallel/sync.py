@@ -23,7 +23,14 @@ from rlgrad import rundir
 from rlgrad.build import resolve_device
 from rlgrad.config import TrainConfig, to_container
 from rlgrad.errors import RunInterrupted, WorkerFailed
-from rlgrad.parallel.workers import WorkerGroup, WorkerLink, forwarding_signals, pin_gloo_to_loopback, start_method
+from rlgrad.parallel.workers import (
+    WorkerGroup,
+    WorkerLink,
+    forwarding_signals,
+    other_threads,
+    pin_gloo_to_loopback,
+    start_method,
+)
 from rlgrad.parallel.world import SharedSlots, SyncWorld, init_local, init_shared
 from rlgrad.trainer import train_rank
 
@@ -60,7 +67,7 @@ def launch(config: TrainConfig, run_dir: Path, resume_payload: dict | None = Non
     workers = config.parallel.workers
     on_failure = None
     device_type = resolve_device(config.device).type
-    method = start_method(config.parallel.start_method, device_type, config.torch_threads)
+    method = start_method(config.parallel.start_method, device_type, config.torch_threads, other_threads())
     if device_type == "cpu":
         rendezvous = SharedSlots.create(workers, mp.get_context(method))
         on_failure = rendezvous.abort  # a rank waiting for the failed one stops waiting

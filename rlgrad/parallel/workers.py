@@ -272,7 +272,7 @@ def forwarding_signals(group: WorkerGroup):
             signal.signal(signum, old)
 
 
-def start_method(requested: str, device_type: str, torch_threads: int = 1, tracker_threads: bool = False) -> str:
+def start_method(requested: str, device_type: str, torch_threads: int = 1, threads: str | None = None) -> str:
     """The start method of this machine's workers for ``parallel.start_method=requested``.
 
     ``auto`` forks CPU workers on Linux that run torch on one thread (the default): a forked
@@ -280,9 +280,9 @@ def start_method(requested: str, device_type: str, torch_threads: int = 1, track
     second on a small machine, in every worker). Fork is never used for CUDA (a forked child
     cannot use its parent's CUDA context), off Linux (macOS's system libraries are not fork-safe;
     Windows has no fork), with ``torch_threads`` > 1 (OpenMP's thread pool does not survive a
-    fork: a forked worker's first threaded op can hang if the launcher ever ran one), nor when
-    the launcher already runs a tracker's threads (``tracker_threads``: an async run with MLflow
-    or W&B; a lock one of them held at the fork would stay locked in the worker)."""
+    fork: a forked worker's first threaded op can hang if the launcher ever ran one), nor while
+    the launching process runs other threads (``threads``, from :func:`other_threads`: a fork
+    copies the calling thread only, and a lock another thread held stays locked in the worker)."""
     why = None
     if device_type != "cpu":
         why = f"device={device_type}"
@@ -290,14 +290,23 @@ def start_method(requested: str, device_type: str, torch_threads: int = 1, track
         why = f"this platform ({sys.platform})"
     elif torch_threads != 1:
         why = f"torch_threads={torch_threads} (OpenMP's threads do not survive a fork)"
-    elif tracker_threads:
-        why = "parallel=async and logger=mlflow or wandb (their threads run in the launching process)"
+    elif threads is not None:
+        why = threads
     if why is None:
         return "fork" if requested == "auto" else requested
     if requested == "fork":
         raise ConfigError(f"parallel.start_method=fork is not safe with {why}: "
                           f"use parallel.start_method=spawn (or auto)")
     return "spawn"
+
+
+def other_threads(trackers: bool = False) -> str | None:
+    """What makes the launching process multi-threaded at the fork, or None. ``trackers``: an
+    async run's launcher will start MLflow or W&B (their threads start after this check)."""
+    if trackers:
+        return "parallel=async and logger=mlflow or wandb (their threads run in the launching process)"
+    names = [t.name for t in threading.enumerate() if t is not threading.current_thread()]
+    return f"other threads running in the launching process ({', '.join(names)})" if names else None
 
 
 def _forget_the_parents_state() -> None:

@@ -30,6 +30,11 @@ ZOO = {
     "Acrobot-v1": {"n_envs": 16, "n_timesteps": 500_000, "normalize": True, "kwargs": {"ent_coef": 0.0}},
     "LunarLander-v3": {"n_envs": 8, "n_timesteps": 200_000, "normalize": False,
                        "kwargs": {"gamma": 0.995, "n_steps": 5, "learning_rate": "lin_0.00083", "ent_coef": 0.00001}},
+    # gSDE exploration; RMSprop is SB3's A2C default (use_rms_prop), so is normalize_advantage False.
+    "Pendulum-v1": {"n_envs": 8, "n_timesteps": 1_000_000, "normalize": True,
+                    "kwargs": {"ent_coef": 0.0, "max_grad_norm": 0.5, "n_steps": 8, "gae_lambda": 0.9, "vf_coef": 0.4,
+                               "gamma": 0.9, "learning_rate": "lin_7e-4", "use_sde": True,
+                               "policy_kwargs": {"log_std_init": -2, "ortho_init": False}}},
 }
 EVAL_SEED_OFFSET = 1_000_003  # the eval envs' seeds, apart from the training envs'
 

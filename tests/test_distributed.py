@@ -502,14 +502,15 @@ def test_start_method_forks_cpu_workers_on_linux_only():
     assert start_method("auto", "cpu", torch_threads=2) == "spawn"  # OpenMP's pool does not survive a fork
     with pytest.raises(ConfigError, match="fork is not safe with torch_threads=2"):
         start_method("fork", "cpu", torch_threads=2)
-    assert other_threads() is None  # this test process runs one thread
     assert start_method("auto", "cpu", threads=other_threads(trackers=True)) == "spawn"  # async + MLflow / W&B
     started, release = threading.Event(), threading.Event()
     helper = threading.Thread(target=lambda: (started.set(), release.wait()), name="notebook-io")
     helper.start()
     started.wait()
     try:
-        assert other_threads() == "other threads running in the launching process (notebook-io)"
+        # (Other tests in this process may have left threads too: W&B's, tqdm's monitor.)
+        assert other_threads().startswith("other threads running in the launching process (")
+        assert "notebook-io" in other_threads()
         assert start_method("auto", "cpu", threads=other_threads()) == "spawn"
         with pytest.raises(ConfigError, match=r"fork is not safe with other threads running in the launching process"):
             start_method("fork", "cpu", threads=other_threads())
@@ -549,8 +550,11 @@ def test_a_forked_worker_keeps_none_of_the_launchers_log_files_or_signal_handler
     assert (tmp_path / "train.log").read_text() == ""
 
 
-def test_forked_and_spawned_sync_workers_make_the_same_run(tmp_path):
+def test_forked_and_spawned_sync_workers_make_the_same_run(tmp_path, monkeypatch):
     """The start method is an implementation detail: the run's metrics are the same bits."""
+    # Threads other tests leave in this process (W&B's) would make an explicit fork refused; they
+    # do nothing while these runs go, and the refusal itself is tested above.
+    monkeypatch.setattr("rlgrad.parallel.sync.other_threads", lambda: None)
     for method in ("fork", "spawn"):
         summary = train(compose_config(*DA2C, f"parallel.start_method={method}", "total_steps=1200",
                                        "eval.every_steps=600", "eval.episodes=2"), tmp_path / method)

@@ -88,6 +88,20 @@ def scaled_lr(config: TrainConfig, replicas: int) -> float:
     return config.algo.lr * factor
 
 
+def describe_scaled_lr(config: TrainConfig, replicas: int) -> str:
+    """How :func:`scaled_lr` changed ``algo.lr``, for the run's first log line ("" if it did not).
+
+    >>> from types import SimpleNamespace as NS
+    >>> describe_scaled_lr(NS(algo=NS(lr=0.002), parallel=NS(lr_scaling="sqrt")), 2)
+    'lr 0.00283 = algo.lr 0.002 x sqrt(2)'
+    """
+    lr = scaled_lr(config, replicas)
+    if lr == config.algo.lr:
+        return ""
+    factor = f"sqrt({replicas})" if config.parallel.lr_scaling == "sqrt" else str(replicas)
+    return f"lr {lr:.3g} = algo.lr {config.algo.lr:g} x {factor}"
+
+
 def build_policy(cfg: ModelConfig, observation_space: gym.Space, action_space: gym.Space,
                  algo: AlgoConfig | None = None) -> PolicyNetwork:
     """The policy of ``cfg``; with ``algo.normalize_reward`` it also keeps the return statistics."""

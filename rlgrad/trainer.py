@@ -20,7 +20,15 @@ import numpy as np
 import torch
 
 from rlgrad import rundir
-from rlgrad.build import build_agent, build_lr_schedule, build_optimizer, eval_seed, resolve_device, scaled_lr
+from rlgrad.build import (
+    build_agent,
+    build_lr_schedule,
+    build_optimizer,
+    describe_scaled_lr,
+    eval_seed,
+    resolve_device,
+    scaled_lr,
+)
 from rlgrad.checkpoint import CheckpointRotation
 from rlgrad.config import TrainConfig, resolve_stop_return, to_container
 from rlgrad.errors import RunInterrupted, TrainingFailed
@@ -176,11 +184,10 @@ class Trainer:
             self.progress = Progress(cfg.total_steps, cfg.progress)
             self.run_log = RunLog(self.run_dir)
             start = f"resumed at step {step:,}" if resume_payload is not None else "started"
-            lr = scaled_lr(cfg, self.learner.workers)
-            factor = f"sqrt({self.learner.workers})" if cfg.parallel.lr_scaling == "sqrt" else str(self.learner.workers)
-            scaling = f", lr {lr:.3g} = algo.lr {cfg.algo.lr:g} x {factor}" if lr != cfg.algo.lr else ""
+            scaling = describe_scaled_lr(cfg, self.learner.workers)
             self.note(f"{start}: {cfg.algo.name} on {cfg.env.id} ({cfg.env.vectorization}, {cfg.env.num_envs} envs "
-                      f"x {self.learner.workers} process(es)), seed {cfg.seed}, until step {cfg.total_steps:,}{scaling}")
+                      f"x {self.learner.workers} process(es)), seed {cfg.seed}, until step {cfg.total_steps:,}"
+                      + (f", {scaling}" if scaling else ""))
         status, error, failure = "completed", None, None
         with SignalWatch() as signals:
             try:

@@ -58,7 +58,10 @@ class ModelConfig:
     critic_activation: str = "none"  # none | tanh (the book squashes V(s) with tanh)
     detach_critic: bool = False  # stop the critic's gradient at the shared trunk
     init: str = "orthogonal"  # orthogonal | default (torch's)
-    log_std_init: float = 0.0  # Gaussian policies: initial log standard deviation
+    log_std_init: float = 0.0  # Gaussian policies: initial log standard deviation (with sde: of each noise weight)
+    # Box actions: generalized state-dependent exploration (gSDE): the noise is features @ W, W drawn
+    # per env at each rollout and held through it (SB3's use_sde with sde_sample_freq=-1).
+    sde: bool = False
     # Standardize observations with running statistics kept inside the policy (saved with the
     # weights, frozen in evaluation, folded into exports), clipped to +-obs_clip.
     normalize_obs: bool = False

@@ -53,9 +53,11 @@ class Evaluator:
             ep_return = np.zeros(self.num_envs)
             ep_length = np.zeros(self.num_envs, dtype=np.int64)
             with torch.inference_mode():
+                # gSDE's noise weights, held for the episode as in training (sampled evaluation only).
+                exploration = None if deterministic else policy.exploration_noise(self.num_envs, generator)
                 while active.any():
                     actions = policy.act(torch.as_tensor(obs, dtype=torch.float32, device=self.device), deterministic,
-                                         generator)
+                                         generator, exploration)
                     obs, reward, terminated, truncated, _ = self.envs.step(self.env_actions(actions))
                     ep_return += reward * active
                     ep_length += active

@@ -21,7 +21,7 @@ from torch import Tensor, nn
 from torch.nn import functional as F
 
 from rlgrad.config import ModelConfig
-from rlgrad.distributions import CategoricalHead, check_observation_space, make_action_head
+from rlgrad.distributions import CategoricalHead, StateDependentGaussianHead, check_observation_space, make_action_head
 from rlgrad.normalization import RunningNorm
 
 ACTIVATIONS = {
@@ -70,7 +70,7 @@ class PolicyNetwork(nn.Module):
 
         self.trunk = mlp(obs_dim, list(cfg.hidden), cfg.activation)
         features = cfg.hidden[-1]
-        self.actor = make_action_head(action_space, features, cfg.log_std_init)
+        self.actor = make_action_head(action_space, features, cfg.log_std_init, sde=cfg.sde)
         self.critic_trunk = None
         if self.has_critic:
             if not self.shared:  # the critic's own copy of the trunk's shape
@@ -119,10 +119,21 @@ class PolicyNetwork(nn.Module):
         features = run_mlp(self.trunk, obs)
         return self.actor.forward(features[:acting_rows]), self._value(obs, features)
 
-    def act(self, obs: Tensor, deterministic: bool = False, generator: torch.Generator | None = None) -> Tensor:
-        """``generator``: where sampled actions draw from (default torch's global one, training's)."""
+    def act(self, obs: Tensor, deterministic: bool = False, generator: torch.Generator | None = None,
+            exploration: Tensor | None = None) -> Tensor:
+        """``generator``: where sampled actions draw from (default torch's global one, training's).
+        ``exploration``: gSDE's held noise from ``exploration_noise`` (a row of obs per env)."""
         dist = self.actor.forward(run_mlp(self.trunk, self._observe(obs)))
-        return dist.mode() if deterministic else dist.sample(generator)
+        if deterministic:
+            return dist.mode()
+        return dist.sample(generator) if exploration is None else dist.perturb(exploration)
+
+    def exploration_noise(self, num_envs: int, generator: torch.Generator | None = None) -> Tensor | None:
+        """gSDE (``model.sde``): new noise weights for ``num_envs`` envs, to hold while they act;
+        None for every other policy, which draws no random numbers for it (their runs stay the same)."""
+        if isinstance(self.actor, StateDependentGaussianHead):
+            return self.actor.exploration_noise(num_envs, generator)
+        return None
 
     def predict_values(self, obs: Tensor) -> Tensor:
         if not self.has_critic:

@@ -134,8 +134,10 @@ class Collector:
         stats = EpisodeStats()
         obs[0] = self.obs
         with torch.inference_mode():
+            # gSDE draws its noise weights once per rollout (SB3's sde_sample_freq=-1); None otherwise.
+            exploration = self.policy.exploration_noise(N)
             for t in range(T):
-                actions[t] = self.policy.act(obs[t])
+                actions[t] = self.policy.act(obs[t], exploration=exploration)
                 rewards[t], terminated[t], done[t] = self._env_step(actions[t], obs_out=obs[t + 1])
                 valid[t] = ~self.reset_pending
                 self._track_episodes(rewards[t], done[t], valid[t], stats)
@@ -181,8 +183,9 @@ class Collector:
         active = np.ones(self.num_envs, dtype=bool)
         obs_steps, action_steps, reward_steps, active_steps = [], [], [], []
         with torch.inference_mode():
+            exploration = self.policy.exploration_noise(self.num_envs)  # gSDE: held for the episode
             while active.any():
-                actions = self.policy.act(self.obs)
+                actions = self.policy.act(self.obs, exploration=exploration)
                 obs_steps.append(self.obs)
                 action_steps.append(actions)
                 active_steps.append(active.copy())

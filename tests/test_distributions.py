@@ -6,7 +6,15 @@ import pytest
 import torch
 from torch.distributions import Independent, Normal
 
-from rlgrad.distributions import Categorical, CategoricalHead, DiagGaussian, GaussianHead, make_action_head
+from rlgrad.distributions import (
+    Categorical,
+    CategoricalHead,
+    DiagGaussian,
+    GaussianHead,
+    StateDependentGaussian,
+    StateDependentGaussianHead,
+    make_action_head,
+)
 from rlgrad.errors import ConfigError
 
 
@@ -56,11 +64,56 @@ def test_gaussian_sample_statistics():
     assert abs(samples.mean().item() - 2.0) < 0.01 and abs(samples.std().item() - 0.5) < 0.01
 
 
+def test_state_dependent_gaussian_matches_torch_with_the_variance_of_its_features():
+    # gSDE: given features f, the action is N(mean, f^2 @ std^2 + floor) per action dimension.
+    mean, features, log_std = torch.randn(4, 2), torch.randn(4, 3), torch.randn(3, 2)
+    ours = StateDependentGaussian(mean, features, log_std)
+    std = ((features**2) @ (log_std.exp() ** 2) + StateDependentGaussian.VARIANCE_FLOOR).sqrt()
+    ref = Independent(Normal(mean, std), 1)
+    actions = torch.randn(4, 2)
+    torch.testing.assert_close(ours.log_prob(actions), ref.log_prob(actions))
+    torch.testing.assert_close(ours.entropy(), ref.entropy())
+    torch.testing.assert_close(ours.mode(), mean)
+
+
+def test_held_noise_is_the_features_times_one_weight_matrix_per_env():
+    torch.manual_seed(0)
+    head = StateDependentGaussianHead(3, 2, log_std_init=np.log(0.5))
+    features = torch.randn(5, 3)
+    dist = head(features)
+    weights = head.exploration_noise(5)
+    assert weights.shape == (5, 3, 2)
+    for i in range(5):  # env i's action noise is its row of features times its own matrix
+        torch.testing.assert_close(dist.perturb(weights)[i] - dist.mean[i], features[i] @ weights[i])
+    # Over many draws of the weights, the held noise has the distribution log_prob assumes.
+    one_state = features[:1].expand(50_000, 3)
+    samples = head(one_state).perturb(head.exploration_noise(50_000)) - dist.mean[:1]
+    torch.testing.assert_close(samples.std(0), dist.log_std[0].exp(), atol=0.01, rtol=0.01)
+    torch.testing.assert_close(samples.mean(0), torch.zeros(2), atol=0.01, rtol=0)
+
+
+def test_the_state_dependent_log_std_trains_but_the_features_do_not_through_it():
+    features = torch.randn(6, 3, requires_grad=True)
+    head = StateDependentGaussianHead(3, 1, log_std_init=-1.0)
+    dist = head(features)
+    dist.entropy().sum().backward()  # the entropy depends on the noise scale alone
+    assert head.log_std.grad is not None and head.log_std.grad.abs().sum() > 0
+    assert features.grad is None or features.grad.abs().sum() == 0
+
+
 def test_factory_maps_spaces():
     assert isinstance(make_action_head(gym.spaces.Discrete(3), 8), CategoricalHead)
     head = make_action_head(gym.spaces.Box(-1, 1, (2,)), 8, log_std_init=-0.5)
     assert isinstance(head, GaussianHead)
     torch.testing.assert_close(head.log_std.data, torch.full((2,), -0.5))
+
+
+def test_factory_gives_the_state_dependent_head_for_sde_and_refuses_it_for_discrete_actions():
+    head = make_action_head(gym.spaces.Box(-1, 1, (2,)), 8, log_std_init=-2.0, sde=True)
+    assert isinstance(head, StateDependentGaussianHead)
+    torch.testing.assert_close(head.log_std.data, torch.full((8, 2), -2.0))  # one per noise weight
+    with pytest.raises(ConfigError, match=r"model.sde=true needs a continuous \(Box\) action space.*drop model.sde"):
+        make_action_head(gym.spaces.Discrete(3), 8, sde=True)
 
 
 @pytest.mark.parametrize("space", [

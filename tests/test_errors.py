@@ -31,6 +31,7 @@ BAD_TRAIN_ARGS = [
     (["env.id=CartPol-v1"], "unknown env.id 'CartPol-v1': did you mean CartPole-v1"),
     (["env.id=FrozenLake-v1", "env.vectorization=sync"], "unsupported observation space Discrete(16)"),
     (["env.id=Pendulum-v1", "env.vectorization=vector"], "no numpy-vectorized implementation"),
+    (["model.sde=true"], "model.sde=true needs a continuous (Box) action space, and this env's is Discrete(2)"),
     (["stop_return=high"], "stop_return='high' is invalid: give a number, 'solved' or null"),
     (["env.id=CliffWalking-v1", "stop_return=solved"], "env.id=CliffWalking-v1 has no known solved return"),
     (["experiment=smok"], "unknown experiment 'smok': choose one of"),

@@ -135,9 +135,10 @@ def test_onnx_export_matches_the_checkpoint(run_dir, tmp_path):
     np.testing.assert_allclose(probs, want_probs, atol=1e-5)
 
 
-def test_continuous_policy_exports_its_clipped_mean(tmp_path):
+@pytest.mark.parametrize("extra", [(), ("model.sde=true",)], ids=["gaussian", "sde"])
+def test_continuous_policy_exports_its_clipped_mean(tmp_path, extra):
     run = tmp_path / "pendulum"
-    train(compose_config("env=pendulum", "experiment=smoke", "progress=none", "total_steps=300"), run)
+    train(compose_config("env=pendulum", "experiment=smoke", "progress=none", "total_steps=300", *extra), run)
     path = export_run(run, format="torchscript", checkpoint="last")
     trained = load_trained_policy(run, "last")
     obs = random_observations(trained.observation_space, 50, seed=3)

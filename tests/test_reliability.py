@@ -22,10 +22,15 @@ RESUME_RUN = ("experiment=smoke", "progress=none", "total_steps=3000", "checkpoi
               "checkpoint.keep=5", "seed=7")
 
 
-@pytest.mark.parametrize("vectorization", ["vector", "sync"])
-def test_resume_from_a_checkpoint_matches_the_uninterrupted_run(tmp_path, vectorization, capsys):
+@pytest.mark.parametrize("vectorization, extra", [
+    ("vector", ()),
+    ("sync", ()),
+    # gSDE's noise weights are drawn at each rollout from the restored generator, so need no saving.
+    ("sync", ("env=pendulum", "model.sde=true", "model.log_std_init=-2")),
+], ids=["vector", "sync", "sync-sde"])
+def test_resume_from_a_checkpoint_matches_the_uninterrupted_run(tmp_path, vectorization, extra, capsys):
     full = tmp_path / "full"
-    train(compose_config(*RESUME_RUN, f"env.vectorization={vectorization}"), full)
+    train(compose_config(*RESUME_RUN, f"env.vectorization={vectorization}", *extra), full)
     periodic = sorted((full / "checkpoints").glob("step_*.pt"), key=lambda p: int(p.stem[5:]))
     assert len(periodic) >= 2
     # The same run, as if it had stopped right after its first periodic checkpoint.

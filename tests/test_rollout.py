@@ -38,6 +38,31 @@ def collector_for(env_fn, num_envs=1):
     return Collector(envs, policy, seed=0, device=torch.device("cpu"))
 
 
+def test_sde_holds_each_envs_noise_weights_through_a_rollout_and_redraws_them_for_the_next():
+    torch.manual_seed(0)
+    envs = gym.vector.SyncVectorEnv([lambda: gym.make("Pendulum-v1")] * 2)
+    policy = PolicyNetwork(envs.single_observation_space, envs.single_action_space,
+                           ModelConfig(hidden=[3], sde=True, log_std_init=-1.0))
+    collector = Collector(envs, policy, seed=0, device=torch.device("cpu"))
+
+    def noise_weights(rollout):
+        """Per env, the least-squares W of noise = features @ W, and the fit's largest residual."""
+        with torch.inference_mode():
+            features = torch.tanh(policy.trunk[0](rollout.obs[:-1]))  # [T, N, 3]
+            noise = rollout.actions - policy.actor.mean(features)  # [T, N, 1]
+        fits = [torch.linalg.lstsq(features[:, i], noise[:, i]) for i in range(2)]
+        residual = max((features[:, i] @ fit.solution - noise[:, i]).abs().max().item() for i, fit in enumerate(fits))
+        return [fit.solution for fit in fits], residual
+
+    first, residual = noise_weights(collector.collect(12))
+    assert residual < 1e-5  # 12 actions per env, 3 unknowns each: one matrix explains them all
+    second, residual = noise_weights(collector.collect(12))
+    assert residual < 1e-5
+    assert not torch.allclose(first[0], first[1])  # each env has its own
+    assert not torch.allclose(first[0], second[0])  # and a new one each rollout
+    envs.close()
+
+
 def test_autoreset_step_is_masked_and_final_observation_kept():
     rollout = collector_for(CountingEnv).collect(8)
     obs = rollout.obs.squeeze(-1).squeeze(-1).tolist()

@@ -151,9 +151,10 @@ def record_video(trained, deterministic: bool, seed: int, stamp: str) -> Path:
             writer.append_data(_even(frame))
             done = False
             with torch.inference_mode():
+                exploration = None if deterministic else policy.exploration_noise(1)  # gSDE: held for the episode
                 while not done:
                     action = to_env(policy.act(torch.as_tensor(obs, dtype=torch.float32, device=device).unsqueeze(0),
-                                               deterministic))[0]
+                                               deterministic, exploration=exploration))[0]
                     obs, reward, terminated, truncated, _ = env.step(int(action) if to_env.discrete else action)
                     episode_return += float(reward)
                     done = terminated or truncated

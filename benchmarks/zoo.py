@@ -7,6 +7,12 @@ a 95 % bootstrap CI of the mean over seeds, the worst seed, the zoo's published 
 wall time. The two protocols differ and the table says so: the zoo's figure is ONE run, its ± is
 over evaluation episodes; ours are over seeds.
 
+A 20-episode evaluation is itself noisy where returns depend on the start state (Pendulum: about
+± 100 per episode, so ± 20 on a 20-episode mean). So each run's last policy is also evaluated over
+``--long-eval`` (500) more episodes on start states of their own: the table's "long evaluation"
+column is the mean of those over seeds, the policies' quality with the evaluation noise averaged
+out (the zoo's own figure is a long evaluation of its one run).
+
 Writes ``benchmarks/results/zoo.md`` (the table), ``zoo.json`` (every run's numbers) and one
 ``zoo_<env>.png`` per env (the evaluation return over env steps, mean over seeds with a 95 %
 bootstrap band, every seed as a thin line).
@@ -23,6 +29,8 @@ the others'.
 from __future__ import annotations
 
 import argparse
+import contextlib
+import io
 import json
 import statistics
 import sys
@@ -35,6 +43,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+from rlgrad.commands.eval import evaluate_run  # noqa: E402
 from rlgrad.commands.report import bootstrap_band, bootstrap_ci, common_grid, interpolate_curve, iqm  # noqa: E402
 from rlgrad.config import compose_config  # noqa: E402
 from rlgrad.train import train  # noqa: E402
@@ -50,6 +59,8 @@ ZOO = {
 SEEDS = 5
 EVALS = 20  # evaluations per run (the curves); the last one, at the budget, is the table's
 EVAL_EPISODES = 20
+LONG_EVAL_EPISODES = 500
+LONG_EVAL_SEEDS = 1_000_000  # the long evaluation's env seeds start here: no start state of training's evaluations
 
 
 def read_curve(run_dir: Path) -> tuple[list[int], list[float]]:
@@ -60,7 +71,7 @@ def read_curve(run_dir: Path) -> tuple[list[int], list[float]]:
     return [int(float(r["step"])) for r in rows], [float(r["return_mean"]) for r in rows]
 
 
-def run_env(env: str, seeds: list[int], extra: list[str], scratch: Path) -> list[dict]:
+def run_env(env: str, seeds: list[int], extra: list[str], scratch: Path, long_episodes: int) -> list[dict]:
     budget = ZOO[env]["budget"]
     runs = []
     for seed in seeds:
@@ -72,11 +83,18 @@ def run_env(env: str, seeds: list[int], extra: list[str], scratch: Path) -> list
         summary = train(compose_config(*overrides), run_dir)
         seconds = time.perf_counter() - start
         steps, returns = read_curve(run_dir)
+        long = None
+        if long_episodes:
+            with contextlib.redirect_stdout(io.StringIO()):  # evaluate_run prints its own report
+                long = evaluate_run(run_dir, checkpoint="last", episodes=long_episodes,
+                                    seed=LONG_EVAL_SEEDS + seed)["return_mean"]
         runs.append({"env": env, "seed": seed, "final": summary["final_eval_return"], "best": summary["best_eval_return"],
+                     "long_eval": long, "long_eval_episodes": long_episodes,
                      "seconds": seconds, "sps": summary["train_sps"], "steps": steps, "returns": returns,
                      "overrides": overrides})
-        print(f"{env} seed {seed}: final {summary['final_eval_return']:.1f} (best {summary['best_eval_return']:.1f}) "
-              f"in {seconds:.0f} s, {summary['train_sps']:,.0f} steps/s", flush=True)
+        shown = "" if long is None else f", {long_episodes}-episode evaluation {long:.1f}"
+        print(f"{env} seed {seed}: final {summary['final_eval_return']:.1f} (best {summary['best_eval_return']:.1f})"
+              f"{shown} in {seconds:.0f} s, {summary['train_sps']:,.0f} steps/s", flush=True)
     return runs
 
 
@@ -84,7 +102,10 @@ def env_row(env: str, runs: list[dict]) -> dict:
     finals = [r["final"] for r in runs]
     low, high = bootstrap_ci(finals)
     zoo_mean, zoo_std = ZOO[env]["zoo"]
-    return {"env": env, "id": ZOO[env]["id"], "budget": ZOO[env]["budget"], "seeds": len(runs),
+    longs = [r["long_eval"] for r in runs if r.get("long_eval") is not None]
+    return {"long_mean": statistics.mean(longs) if len(longs) == len(runs) else None,
+            "long_worst": min(longs) if len(longs) == len(runs) else None,
+            "long_episodes": runs[0].get("long_eval_episodes"), "env": env, "id": ZOO[env]["id"], "budget": ZOO[env]["budget"], "seeds": len(runs),
             "mean": statistics.mean(finals), "std": statistics.stdev(finals) if len(finals) > 1 else float("nan"),
             "iqm": iqm(finals), "ci_low": low, "ci_high": high, "worst": min(finals),
             "worst_seed": min(runs, key=lambda r: r["final"])["seed"], "zoo_mean": zoo_mean, "zoo_std": zoo_std,
@@ -129,12 +150,17 @@ def markdown(rows: list[dict], machine: str) -> str:
         f"preset), {rows[0]['seeds'] if rows else SEEDS} seeds, the zoo's budget, final deterministic evaluation over "
         f"{EVAL_EPISODES} episodes; mean ± sample std and IQM over seeds, 95 % bootstrap CI of the mean over seeds. "
         "zoo: its benchmark.md, one run, ± over evaluation episodes (another protocol).", "",
-        "| env | budget | rlgrad mean ± std (seeds) | IQM | 95% CI of mean | worst seed | zoo A2C | >= zoo | wall s | steps/s |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "Long evaluation: each run's last policy over more episodes, on start states of their own; the mean over "
+        "seeds (worst seed), the policies' quality without the 20-episode evaluation's noise.", "",
+        "| env | budget | rlgrad mean ± std (seeds) | IQM | 95% CI of mean | worst seed | long evaluation | zoo A2C "
+        "| >= zoo | wall s | steps/s |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
+        long = ("-" if r.get("long_mean") is None else
+                f"{r['long_mean']:.1f} ({r['long_worst']:.1f}), {r['long_episodes']} episodes")
         lines.append(f"| {r['id']} | {r['budget']:,} | {r['mean']:.1f} ± {r['std']:.1f} | {r['iqm']:.1f} | "
-                     f"{r['ci_low']:.1f} to {r['ci_high']:.1f} | {r['worst']:.1f} (seed {r['worst_seed']}) | "
+                     f"{r['ci_low']:.1f} to {r['ci_high']:.1f} | {r['worst']:.1f} (seed {r['worst_seed']}) | {long} | "
                      f"{r['zoo_mean']} ± {r['zoo_std']} ({r['zoo_env']}) | {'yes' if r['beats_zoo'] else 'no'} | "
                      f"{r['seconds']:.0f} | {r['sps']:,.0f} |")
     lines += ["", *(f"![{r['id']}](zoo_{r['env']}.png)" for r in rows), ""]
@@ -147,6 +173,8 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, default=SEEDS)
     parser.add_argument("--first-seed", type=int, default=0)
     parser.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results")
+    parser.add_argument("--long-eval", type=int, default=LONG_EVAL_EPISODES, metavar="EPISODES",
+                        help="episodes of the extra evaluation of each run's last policy (0: none)")
     parser.add_argument("overrides", nargs="*", help="extra Hydra overrides for every run")
     parser.add_argument("--replot", action="store_true", help="rewrite zoo.md and the plots from zoo.json, no training")
     args = parser.parse_args()
@@ -166,7 +194,7 @@ def main() -> None:
     everything, rows = [], []
     with tempfile.TemporaryDirectory() as scratch:
         for env in args.envs:
-            runs = run_env(env, seeds, args.overrides, Path(scratch))
+            runs = run_env(env, seeds, args.overrides, Path(scratch), args.long_eval)
             everything += runs
             rows.append(env_row(env, runs))
             plot(env, runs, args.out / f"zoo_{env}.png")

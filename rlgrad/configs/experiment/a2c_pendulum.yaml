@@ -1,12 +1,12 @@
 # @package _global_
-# A shorter A2C run on Pendulum-v1: env=pendulum's preset (normalization, linear lr) with the
-# first version's 8 envs x 8 steps and 200k steps, about 14 s on 2 cores (README "Environments").
+# A shorter A2C run on Pendulum-v1: env=pendulum's preset (gSDE, gamma 0.98, normalization, linear
+# lr) with the first version's 8 envs x 8 steps and 200k steps, about 14 s on 2 cores (README
+# "Environments").
 defaults:
   - override /env: pendulum
   - override /algo: a2c
 
 algo:
-  gamma: 0.9
   n_steps: 8
 
 env:

@@ -135,7 +135,7 @@ def test_onnx_export_matches_the_checkpoint(run_dir, tmp_path):
     np.testing.assert_allclose(probs, want_probs, atol=1e-5)
 
 
-@pytest.mark.parametrize("extra", [(), ("model.sde=true",)], ids=["gaussian", "sde"])
+@pytest.mark.parametrize("extra", [("model.sde=false",), ("model.sde=true",)], ids=["gaussian", "sde"])
 def test_continuous_policy_exports_its_clipped_mean(tmp_path, extra):
     run = tmp_path / "pendulum"
     train(compose_config("env=pendulum", "experiment=smoke", "progress=none", "total_steps=300", *extra), run)

@@ -130,9 +130,12 @@ class FixedActions:
     def __init__(self, actions: np.ndarray):
         self.actions, self.t = torch.as_tensor(actions), 0
 
-    def act(self, obs, deterministic=False):
+    def act(self, obs, deterministic=False, exploration=None):
         self.t += 1
         return self.actions[self.t - 1]
+
+    def exploration_noise(self, num_envs):
+        return None  # no gSDE
 
 
 @pytest.mark.parametrize("case", ["cartpole", "cartpole-limit", "acrobot-limit"])

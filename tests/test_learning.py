@@ -65,8 +65,9 @@ def test_actor_critic_solves_cartpole(tmp_path, overrides):
 
 @pytest.mark.slow
 def test_a2c_gaussian_policy_improves_on_pendulum(tmp_path):
-    # Random actions score about -1,200 on Pendulum-v1.
-    # experiment=a2c_pendulum's own 200k steps (-518, -381 and -650 on seeds 0-2 when written).
+    # Random actions score about -1,200 on Pendulum-v1. experiment=a2c_pendulum's own 200k steps,
+    # with the preset's gSDE: best evaluations -119, -131 and -98 on seeds 0-2 when written (the
+    # plain Gaussian with gamma 0.9 before it: final -518, -381 and -650).
     summary = train(compose_config("experiment=a2c_pendulum", "eval.every_steps=50000",
                                    "eval.episodes=5", "progress=none", "seed=0"), tmp_path)
-    assert summary["best_eval_return"] > -800, summary
+    assert summary["best_eval_return"] > -400, summary

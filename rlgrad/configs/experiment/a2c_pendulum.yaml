@@ -1,6 +1,6 @@
 # @package _global_
 # A shorter A2C run on Pendulum-v1: env=pendulum's preset (gSDE, gamma 0.98, normalization, linear
-# lr) with the first version's 8 envs x 8 steps and 200k steps, about 14 s on 2 cores (README
+# lr) with the first version's 8 envs x 8 steps and 200k steps, about 16 s on 2 cores (README
 # "Environments").
 defaults:
   - override /env: pendulum

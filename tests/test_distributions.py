@@ -47,10 +47,22 @@ def test_categorical_sample_frequencies():
     torch.testing.assert_close(freq, probs, atol=0.01, rtol=0)
 
 
-def test_gaussian_matches_torch():
+def diagonal_gaussian():
     mean, log_std = torch.randn(4, 2), torch.randn(2)
-    ours = DiagGaussian(mean, log_std)
-    ref = Independent(Normal(mean, log_std.exp().expand_as(mean)), 1)
+    return DiagGaussian(mean, log_std), Normal(mean, log_std.exp().expand_as(mean)), mean
+
+
+def state_dependent_gaussian():
+    # gSDE: given features f, the action is N(mean, f^2 @ std^2 + floor) per action dimension.
+    mean, features, log_std = torch.randn(4, 2), torch.randn(4, 3), torch.randn(3, 2)
+    std = ((features**2) @ (log_std.exp() ** 2) + StateDependentGaussian.VARIANCE_FLOOR).sqrt()
+    return StateDependentGaussian(mean, features, log_std), Normal(mean, std), mean
+
+
+@pytest.mark.parametrize("make", [diagonal_gaussian, state_dependent_gaussian], ids=["diagonal", "state-dependent"])
+def test_gaussians_match_torch(make):
+    ours, normal, mean = make()
+    ref = Independent(normal, 1)
     actions = torch.randn(4, 2)
     torch.testing.assert_close(ours.log_prob(actions), ref.log_prob(actions))
     torch.testing.assert_close(ours.entropy(), ref.entropy())
@@ -62,18 +74,6 @@ def test_gaussian_sample_statistics():
     dist = DiagGaussian(torch.full((50_000, 1), 2.0), torch.tensor([np.log(0.5)], dtype=torch.float32))
     samples = dist.sample()
     assert abs(samples.mean().item() - 2.0) < 0.01 and abs(samples.std().item() - 0.5) < 0.01
-
-
-def test_state_dependent_gaussian_matches_torch_with_the_variance_of_its_features():
-    # gSDE: given features f, the action is N(mean, f^2 @ std^2 + floor) per action dimension.
-    mean, features, log_std = torch.randn(4, 2), torch.randn(4, 3), torch.randn(3, 2)
-    ours = StateDependentGaussian(mean, features, log_std)
-    std = ((features**2) @ (log_std.exp() ** 2) + StateDependentGaussian.VARIANCE_FLOOR).sqrt()
-    ref = Independent(Normal(mean, std), 1)
-    actions = torch.randn(4, 2)
-    torch.testing.assert_close(ours.log_prob(actions), ref.log_prob(actions))
-    torch.testing.assert_close(ours.entropy(), ref.entropy())
-    torch.testing.assert_close(ours.mode(), mean)
 
 
 def test_held_noise_is_the_features_times_one_weight_matrix_per_env():

@@ -74,40 +74,30 @@ class DiagGaussian:
         return (0.5 + _HALF_LOG_2PI + self.log_std).sum(-1)
 
 
-class StateDependentGaussian:
+class StateDependentGaussian(DiagGaussian):
     """Generalized state-dependent exploration (gSDE, Raffin et al. 2022; SB3's ``use_sde``).
 
     The action noise is a linear function of the policy's last features, ``features @ W``, with
     ``W ~ N(0, std^2)`` element-wise: drawn once per env and held for a whole rollout (see
     ``exploration_noise``), the noise changes smoothly with the state instead of flipping at every
     step. Given the features it is Gaussian with variance ``features^2 @ std^2`` per action
-    dimension, which is what ``log_prob`` and ``entropy`` use. The features enter the noise
-    detached: its scale trains ``log_std`` only, not the trunk (SB3's ``learn_features=False``).
+    dimension: a :class:`DiagGaussian` with that state-dependent log-std, whose ``log_prob``,
+    ``entropy``, ``mode`` and ``sample`` (a fresh draw, no held noise) it keeps. The features
+    enter the noise detached: its scale trains ``log_std`` only, not the trunk (SB3's
+    ``learn_features=False``).
     """
 
     VARIANCE_FLOOR = 1e-6  # SB3's epsilon: a state whose features are all 0 keeps a finite log-prob
 
     def __init__(self, mean: Tensor, features: Tensor, log_std: Tensor):
-        self.mean = mean
         self.features = features.detach()
         variance = (self.features * self.features) @ torch.exp(2 * log_std) + self.VARIANCE_FLOOR
-        self.log_std = 0.5 * torch.log(variance)
-
-    def sample(self, generator: torch.Generator | None = None) -> Tensor:
-        """A fresh draw at every call, from the same per-state distribution (no held noise)."""
-        noise = torch.randn(self.mean.shape, generator=generator, dtype=self.mean.dtype, device=self.mean.device)
-        return self.mean + self.log_std.exp() * noise
+        super().__init__(mean, 0.5 * torch.log(variance))
 
     def perturb(self, exploration: Tensor) -> Tensor:
         """The action with held noise: ``exploration`` is ``[N, features, action_dim]``, one
         matrix per env (row i of ``mean``)."""
         return self.mean + torch.bmm(self.features.unsqueeze(1), exploration).squeeze(1)
-
-    def mode(self) -> Tensor:
-        return self.mean
-
-    log_prob = DiagGaussian.log_prob
-    entropy = DiagGaussian.entropy
 
 
 class CategoricalHead(nn.Module):

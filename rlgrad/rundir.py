@@ -153,6 +153,20 @@ def remove_if_never_started(run_dir: str | Path) -> bool:
     return True
 
 
+def remove_empty_parents(path: str | Path, root: str | Path) -> None:
+    """After a never-started run's directory is gone: the folders above it that are now empty, up
+    to ``root`` (not included). Hydra made ``outputs/<algo>-<env>/`` for that run alone, and an
+    empty one would look like a group of runs. A folder holding anything (other runs) stays."""
+    root = Path(root).resolve()
+    for parent in Path(path).resolve().parents:
+        if root not in parent.parents:  # reached root, or the run was never under it
+            return
+        try:
+            parent.rmdir()  # only ever removes an empty folder
+        except OSError:
+            return
+
+
 def save_config(run_dir: Path, config) -> None:
     """``.hydra/config.yaml``: the run's validated config with every derived value resolved (the
     env's name and solved return, the backend ``auto`` picked), over what Hydra wrote as composed."""

@@ -76,6 +76,17 @@ def test_bad_train_input(args, expected, tmp_path, capsys):
     assert not run_dir.exists(), sorted(p.name for p in run_dir.iterdir())
 
 
+@pytest.mark.parametrize("bad", ["algo.lr=-1", "model.sde=true"])  # refused by validation / by the build
+def test_a_run_that_never_started_leaves_no_empty_folders_under_outputs(bad, tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # Hydra's default run directory: outputs/<algo>-<env>/<time>/
+    result = run_main(capsys, "train", bad, "experiment=smoke")
+    assert result.returncode == 2 and not (tmp_path / "outputs").exists(), result.stderr
+    other_run = tmp_path / "outputs" / "a2c-cartpole" / "earlier"
+    other_run.mkdir(parents=True)
+    result = run_main(capsys, "train", bad, "experiment=smoke")
+    assert result.returncode == 2 and sorted(p.name for p in other_run.parent.iterdir()) == ["earlier"]
+
+
 def test_resume_of_a_directory_that_is_not_a_run(tmp_path, capsys):
     result = run_main(capsys, "train", f"resume={tmp_path}")
     assert result.returncode == 2 and "is not a run directory (no .hydra/config.yaml)" in result.stderr

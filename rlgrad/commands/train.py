@@ -183,10 +183,21 @@ def hydra_task(cfg: DictConfig):
 def _run_job(cfg: DictConfig):
     from hydra.core.hydra_config import HydraConfig
 
+    run_dir = Path(HydraConfig.get().runtime.output_dir)
+    try:
+        return _train_job(cfg, run_dir)
+    except UserError:
+        if not run_dir.exists():  # removed as never started: so are the folders Hydra made for it alone
+            rundir.remove_empty_parents(run_dir, Path.cwd())
+        raise
+
+
+def _train_job(cfg: DictConfig, run_dir: Path):
+    from hydra.core.hydra_config import HydraConfig
+
     from rlgrad.train import train  # torch and the rest: only once a run is about to start
 
     hydra_cfg = HydraConfig.get()
-    run_dir = Path(hydra_cfg.runtime.output_dir)
     payload = None
     if cfg.get("resume"):
         # Nothing is written on failure here: the directory holds the run being resumed.

@@ -103,9 +103,11 @@ def env_row(env: str, runs: list[dict]) -> dict:
     low, high = bootstrap_ci(finals)
     zoo_mean, zoo_std = ZOO[env]["zoo"]
     longs = [r["long_eval"] for r in runs if r.get("long_eval") is not None]
-    return {"long_mean": statistics.mean(longs) if len(longs) == len(runs) else None,
-            "long_worst": min(longs) if len(longs) == len(runs) else None,
-            "long_episodes": runs[0].get("long_eval_episodes"), "env": env, "id": ZOO[env]["id"], "budget": ZOO[env]["budget"], "seeds": len(runs),
+    every_run_long = bool(longs) and len(longs) == len(runs)  # else no long-evaluation column (--long-eval 0)
+    return {"env": env, "id": ZOO[env]["id"], "budget": ZOO[env]["budget"], "seeds": len(runs),
+            "long_mean": statistics.mean(longs) if every_run_long else None,
+            "long_worst": min(longs) if every_run_long else None,
+            "long_episodes": runs[0].get("long_eval_episodes"),
             "mean": statistics.mean(finals), "std": statistics.stdev(finals) if len(finals) > 1 else float("nan"),
             "iqm": iqm(finals), "ci_low": low, "ci_high": high, "worst": min(finals),
             "worst_seed": min(runs, key=lambda r: r["final"])["seed"], "zoo_mean": zoo_mean, "zoo_std": zoo_std,

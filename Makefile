@@ -4,22 +4,46 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-stamp
 EXTRAS := dev,box2d,report,video,export,sweep,fast,mlflow,wandb
+LOCK := requirements/lock.txt
+LOCK_VENV := .venv-lock
+LATEST := .venv-latest
+COMMA := ,
 
 .DEFAULT_GOAL := help
-.PHONY: help setup train test test-fast smoke lint bench bench-compare bench-zoo clean
+.PHONY: help setup lock test-latest train test test-fast smoke lint typecheck check bench bench-compare bench-zoo clean
 
 help: ## list the targets
 	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  make %-10s %s\n", $$1, $$2}'
 
-setup: $(STAMP) ## create .venv and install rlgrad with every extra (idempotent)
+setup: $(STAMP) ## create .venv and install exactly requirements/lock.txt, then rlgrad (idempotent)
 
-$(STAMP): pyproject.toml
+# The lock pins every package of rlgrad and the extras above, for Python 3.11 on Linux x86-64.
+$(STAMP): pyproject.toml $(LOCK)
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
-	$(BIN)/python -m pip install --quiet --upgrade pip
-	# The CPU build of torch first: any other torch request would pull a multi-GB CUDA build.
-	$(BIN)/python -m pip install --quiet torch==2.13.0
-	$(BIN)/python -m pip install --quiet -e ".[$(EXTRAS)]"
+	# The CPU build of torch first, alone: any other torch request would pull a multi-GB CUDA build.
+	$(BIN)/python -m pip install --quiet --no-deps torch==2.13.0
+	$(BIN)/python -m pip install --quiet --no-deps -r $(LOCK)
+	$(BIN)/python -m pip install --quiet --no-deps -e .
+	$(BIN)/python -m pip check
+	$(BIN)/python tools/check_lock.py $(LOCK)
 	touch $(STAMP)
+
+lock: ## regenerate requirements/lock.txt from pyproject's ranges (run make test-latest first)
+	test -x $(LOCK_VENV)/bin/pip-compile || ($(PYTHON) -m venv $(LOCK_VENV) && \
+		$(LOCK_VENV)/bin/python -m pip install --quiet pip-tools==7.7.0)
+	$(LOCK_VENV)/bin/pip-compile --quiet --upgrade --strip-extras --allow-unsafe --no-emit-find-links \
+		--no-emit-index-url $(foreach e,$(subst $(COMMA), ,$(EXTRAS)),--extra $(e)) \
+		--constraint requirements/torch-cpu.txt --output-file $(LOCK) pyproject.toml
+	rm -f $(STAMP)
+
+test-latest: ## the whole suite on the newest versions pyproject allows, in .venv-latest (the drift check)
+	rm -rf $(LATEST)
+	$(PYTHON) -m venv $(LATEST)
+	$(LATEST)/bin/python -m pip install --quiet --upgrade pip
+	$(LATEST)/bin/python -m pip install --quiet torch==2.13.0
+	$(LATEST)/bin/python -m pip install --quiet --upgrade --upgrade-strategy eager -e ".[$(EXTRAS)]"
+	$(LATEST)/bin/python -m pip freeze --exclude-editable > $(LATEST)/freeze.txt
+	$(LATEST)/bin/python -m pytest -n 2 --dist loadscope
 
 train: setup ## train the default A2C on CartPole-v1 until it is solved
 	$(BIN)/rlgrad train stop_return=solved
@@ -39,7 +63,10 @@ smoke: setup ## a few-second run of every algorithm
 	$(BIN)/rlgrad train algo=reinforce parallel=async experiment=smoke
 
 lint: setup ## ruff
-	$(BIN)/ruff check rlgrad tests benchmarks hydra_plugins
+	$(BIN)/ruff check rlgrad tests benchmarks hydra_plugins tools
+
+typecheck: setup ## mypy on rlgrad/
+	$(BIN)/mypy rlgrad hydra_plugins
 
 bench: setup ## time-to-solve, parallel scaling and start-up benchmarks (minutes)
 	$(BIN)/python benchmarks/time_to_solve.py

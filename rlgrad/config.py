@@ -148,17 +148,22 @@ class LoggerConfig:
 
 @dataclass
 class MlflowConfig:
-    tracking_uri: str | None = None  # null: MLFLOW_TRACKING_URI, else mlflow's default (sqlite:///mlflow.db)
-    experiment: str = "rlgrad"  # the MLflow experiment the run goes into
+    # Each key's null lets MLflow decide: its own variables (MLFLOW_TRACKING_URI, MLFLOW_EXPERIMENT_NAME),
+    # else its defaults (tracking URI: mlflow's default store; experiment: rlgrad). A value here wins.
+    tracking_uri: str | None = None
+    experiment: str | None = None
 
 
 @dataclass
 class WandbConfig:
-    project: str = "rlgrad"
-    entity: str | None = None  # a team or user; null: your default entity
+    # Each key's null lets W&B decide: its own variables (WANDB_PROJECT, WANDB_ENTITY, WANDB_MODE,
+    # WANDB_DIR), else its defaults (project: rlgrad; files: under the run directory). A value here wins.
+    project: str | None = None
+    entity: str | None = None  # a team or user
     group: str | None = None  # W&B's run group (a sweep, a set of seeds)
     tags: list[str] = field(default_factory=list)
-    mode: str = "online"  # online | offline (files under the run directory, synced later) | disabled
+    mode: str | None = None  # online | offline (files kept, synced later with wandb sync) | disabled
+    dir: str | None = None  # where W&B writes its files (a wandb/ folder in it)
 
 
 @dataclass
@@ -215,7 +220,7 @@ CHOICES = {
     "parallel.mode": ("none", "sync", "async"),
     "parallel.start_method": ("auto", "fork", "spawn"),
     "parallel.lr_scaling": ("none", "sqrt", "linear"),
-    "wandb.mode": ("online", "offline", "disabled"),
+    "wandb.mode": ("online", "offline", "disabled"),  # null: WANDB_MODE
     "trial_aggregate": ("mean", "iqm", "min"),
     "device": ("cpu", "cuda", "auto"),
     "progress": ("auto", "bar", "log", "none"),

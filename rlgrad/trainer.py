@@ -179,10 +179,10 @@ class Trainer:
         self.schedule = Schedule({"log": cfg.log_every_steps, "eval": cfg.eval.every_steps,
                                   "checkpoint": cfg.checkpoint.every_steps}, step)
         if self.is_main:
+            self.run_log = RunLog(self.run_dir)  # first: the trackers say in it what they resolved
             self.sinks = build_sinks(cfg, self.run_dir, step if resume_payload is not None else None,
                                      self.saved_sinks)
             self.progress = Progress(cfg.total_steps, cfg.progress)
-            self.run_log = RunLog(self.run_dir)
             start = f"resumed at step {step:,}" if resume_payload is not None else "started"
             scaling = describe_scaled_lr(cfg, self.learner.workers)
             self.note(f"{start}: {cfg.algo.name} on {cfg.env.id} ({cfg.env.vectorization}, {cfg.env.num_envs} envs "

@@ -174,3 +174,60 @@ def test_a_training_run_never_imports_the_compiler(tmp_path):
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert result.returncode == 0, result.stderr[-2000:]
     assert result.stdout.strip().splitlines()[-1] == "False"
+
+
+# ---- other libraries' private modules ----------------------------------------------------------
+# Third-party imports with a private part that cannot be avoided, each with its reason. Empty: a
+# new entry needs a comment saying why no public API does.
+PRIVATE_IMPORTS_ALLOWED: dict[str, str] = {}
+OWN_TOP_LEVEL = {"rlgrad", "hydra_plugins", "conftest", "tests", "benchmarks", "tools"}
+
+
+def is_private(module: str) -> bool:
+    return any(part == "internal" or (part.startswith("_") and not part.startswith("__")) for part in module.split("."))
+
+
+def private_imports(path: Path) -> list[str]:
+    """``file:line module`` for each import of another library's private module or name, anywhere
+    in a file (functions included), and each ``importlib.import_module("...")`` of one."""
+    found = []
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Import):
+            modules = [alias.name for alias in node.names]
+        elif isinstance(node, ast.ImportFrom) and not node.level and node.module:
+            modules = [node.module] + [f"{node.module}.{alias.name}" for alias in node.names]
+        elif (isinstance(node, ast.Call) and getattr(node.func, "attr", None) == "import_module" and node.args
+              and isinstance(node.args[0], ast.Constant) and isinstance(node.args[0].value, str)):
+            modules = [node.args[0].value]
+        else:
+            continue
+        for module in modules:
+            top = module.split(".")[0]
+            if top in OWN_TOP_LEVEL and not module.startswith("hydra_plugins.hydra_"):
+                continue
+            if top in sys.stdlib_module_names or module in PRIVATE_IMPORTS_ALLOWED:
+                continue
+            if is_private(module):
+                found.append((node.lineno, f"{path.relative_to(ROOT) if path.is_relative_to(ROOT) else path}:"
+                                           f"{node.lineno} {module}"))
+    return [hit for _, hit in sorted(found)]
+
+
+def test_no_private_module_of_another_library_is_imported():
+    files = [p for folder in ("rlgrad", "tests", "hydra_plugins", "benchmarks", "tools")
+             for p in sorted((ROOT / folder).rglob("*.py"))]
+    assert len(files) > 50
+    found = [hit for path in files for hit in private_imports(path)]
+    assert not found, "private imports of other libraries: " + "; ".join(found)
+
+
+def test_the_private_import_check_finds_one(tmp_path):
+    source = tmp_path / "example.py"
+    source.write_text("import os._private\n"  # stdlib: not another library's
+                      "def f():\n    from wandb.sdk.internal import datastore\n"
+                      "    from hydra._internal.utils import _locate\n"
+                      "    import importlib; importlib.import_module('torch._dynamo')\n"
+                      "    from torch import _C, nn\n")
+    assert [hit.split(" ", 1)[1] for hit in private_imports(source)] == [
+        "wandb.sdk.internal", "wandb.sdk.internal.datastore", "hydra._internal.utils", "hydra._internal.utils._locate",
+        "torch._dynamo", "torch._C"]

@@ -190,32 +190,93 @@ def test_a_trial_runs_every_seed_when_one_fails_and_stays_a_trial_for_report(tmp
 
 def test_without_the_sweep_extra_the_plugin_module_imports_quietly():
     # Hydra imports every module under hydra_plugins at start-up, installed extra or not.
-    code = ("import sys; sys.modules['hydra_plugins.hydra_optuna_sweeper'] = None; "
+    code = ("import sys; sys.modules['optuna'] = None; "
             "from rlgrad.cli import main; main(['train', '--cfg', 'job'])")
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert result.returncode == 0, result.stderr[-2000:]
     assert "Error importing" not in result.stderr and "rlgrad_sweeper" not in result.stderr, result.stderr
 
 
-def test_a_trial_cut_short_twice_is_not_counted_twice(tmp_path):
-    import types
+def test_a_search_without_optuna_is_a_one_line_error_naming_the_extra(tmp_path):
+    code = ("import sys; sys.modules['optuna'] = None; from rlgrad.cli import main; "
+            f"main(['train', 'hparams_search=a2c_cartpole', 'experiment=smoke', 'hydra.sweep.dir={tmp_path / 's'}'])")
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert result.returncode == 2, result.stderr[-2000:]
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and "pip install 'rlgrad[sweep]'" in lines[0], lines
 
+
+def fake_study(tmp_path, storage: str | None = None):
+    """A study with one finished trial and one a dead launcher left running."""
     import optuna
 
-    from hydra_plugins.rlgrad_sweeper import continue_study
-
-    storage = f"sqlite:///{tmp_path / 'optuna.db'}"
+    storage = storage or f"sqlite:///{tmp_path / 'optuna.db'}"
     study = optuna.create_study(study_name="s", storage=storage)
     done = study.ask()
     study.tell(done, 1.0)
-    study.ask()  # left running by a launcher that died
+    study.ask()
+    return storage
 
-    def continued():
-        impl = types.SimpleNamespace(storage=storage, study_name="s", n_trials=5, job_idx=0, sampler=None)
-        continue_study(impl)
-        return impl
 
-    assert continued().n_trials == 4  # one finished
+def continued(storage: str, n_trials: int = 5):
+    """What the sweeper makes of the study when the same sweep is started again."""
+    import optuna
+
+    from hydra_plugins.rlgrad_sweeper import OptunaSweeper
+
+    sweeper = OptunaSweeper(storage=storage, study_name="s", n_trials=n_trials)
+    return sweeper._continue(optuna.load_study(study_name="s", storage=storage))
+
+
+def test_a_trial_cut_short_twice_is_not_counted_twice(tmp_path):
+    import optuna
+
+    storage = fake_study(tmp_path)
+    assert continued(storage) == (4, 2)  # one finished: 4 to go, jobs from 2 on
     optuna.load_study(study_name="s", storage=storage).ask()  # the re-queued trial starts; its launcher dies too
-    impl = continued()
-    assert impl.n_trials == 4 and impl.job_idx == 3  # still one finished; nothing overwritten
+    assert continued(storage) == (4, 3)  # still one finished; nothing overwritten
+
+
+def test_the_journal_file_storage_keeps_a_study(tmp_path):
+    import optuna
+
+    from hydra_plugins.rlgrad_sweeper import make_storage
+
+    storage = make_storage(f"journal:{tmp_path / 'deep' / 'study.log'}")
+    study = optuna.create_study(study_name="s", storage=storage)
+    study.tell(study.ask(), 2.0)
+    again = optuna.load_study(study_name="s", storage=make_storage(f"journal:{tmp_path / 'deep' / 'study.log'}"))
+    assert [t.value for t in again.trials] == [2.0]
+
+
+def test_sweep_syntax_becomes_optuna_distributions():
+    from optuna.distributions import CategoricalDistribution, FloatDistribution, IntDistribution
+
+    from hydra_plugins.rlgrad_sweeper import search_space
+
+    space, fixed = search_space({"algo.lr": "tag(log, interval(1e-4, 3e-3))", "algo.n_steps": "choice(5, 8)",
+                                 "env.num_envs": "range(4, 16, 4)", "algo.gamma": "interval(0.9, 0.99)"},
+                                ["seed=3", "algo.n_steps=choice(5, 16)"])
+    assert space["algo.lr"] == FloatDistribution(1e-4, 3e-3, log=True)
+    assert space["algo.n_steps"] == CategoricalDistribution([5, 16])  # the command line wins
+    assert space["env.num_envs"] == IntDistribution(4, 12, step=4)  # Hydra's range(4, 16, 4): 4, 8, 12
+    assert space["algo.gamma"] == FloatDistribution(0.9, 0.99)
+    assert fixed == {"seed": "3"}
+
+
+def test_a_study_refuses_a_sweep_of_another_experiment(tmp_path, capsys):
+    sweep = tmp_path / "study"
+    first = run_main(capsys, "train", "hparams_search=a2c_cartpole", *SMOKE, "total_steps=400", "eval.every_steps=0",
+                     "hydra.sweeper.n_trials=1", f"hydra.sweep.dir={sweep}")
+    assert first.returncode == 0, first.stderr
+    results = yaml.safe_load((sweep / "optimization_results.yaml").read_text())
+    assert results["best_trial"]["number"] == 0 and results["best_trial"]["directory"] == str(sweep / "0")
+    assert (sweep / "0" / "summary.json").exists()
+    other = run_main(capsys, "train", "hparams_search=a2c_cartpole", *SMOKE, "env=acrobot", "total_steps=400",
+                     "eval.every_steps=0", "hydra.sweeper.n_trials=2", f"hydra.sweep.dir={sweep}")
+    assert other.returncode == 2
+    lines = other.stderr.strip().splitlines()
+    assert len(lines) == 1 and "study a2c_cartpole optimises env 'CartPole-v1', this sweep 'Acrobot-v1'" in lines[0]
+    assert "hydra.sweeper.study_name=" in lines[0]
+    assert sorted(p.name for p in sweep.iterdir() if p.name.isdigit()) == ["0"]  # nothing of the refused sweep
+    assert yaml.safe_load((sweep / "optimization_results.yaml").read_text()) == results

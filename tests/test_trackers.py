@@ -1,7 +1,6 @@
 """MLflow and W&B sinks with the real libraries, offline: what they log, resume into the same
 tracker run without a step twice, and how a tracker that cannot start or is not installed fails."""
 
-import json
 import shutil
 import sys
 from pathlib import Path
@@ -9,7 +8,7 @@ from pathlib import Path
 import pytest
 import torch
 
-from conftest import SMOKE, compose_config, read_csv, run_cli, summary_of
+from conftest import SMOKE, compose_config, read_csv, run_cli, run_main, summary_of
 from rlgrad.errors import ConfigError, exit_code
 from rlgrad.sinks import scalar_tags
 from rlgrad.train import train
@@ -121,6 +120,26 @@ def test_mlflow_logs_the_run_and_resume_continues_it(mlflow_db, mlflow_env, tmp_
     assert final_steps >= 1000 and resumed["env_steps"][-1] == (final_steps, final_steps)
 
 
+def test_mlflow_settings_come_from_its_variables_unless_rlgrad_sets_them(mlflow_db, mlflow_env, tmp_path):
+    from mlflow.tracking import MlflowClient
+
+    mlflow_env.setenv("MLFLOW_TRACKING_URI", mlflow_db)
+    mlflow_env.setenv("MLFLOW_EXPERIMENT_NAME", "from-env")
+    client = MlflowClient(tracking_uri=mlflow_db)
+    train(compose_config(*SMOKE, "total_steps=400", "logger=[csv,mlflow]"), tmp_path / "run")  # no mlflow.* key
+    (run,) = client.search_runs([client.get_experiment_by_name("from-env").experiment_id])
+    assert run.data.tags["rlgrad.run_dir"] == str((tmp_path / "run").resolve())
+    assert f"in experiment from-env of {mlflow_db}" in (tmp_path / "run" / "train.log").read_text()
+    train(compose_config(*SMOKE, "total_steps=400", "logger=[csv,mlflow]", "mlflow.experiment=mine"), tmp_path / "run2")
+    (mine,) = client.search_runs([client.get_experiment_by_name("mine").experiment_id])  # rlgrad's value wins
+    assert mine.data.tags["rlgrad.run_dir"] == str((tmp_path / "run2").resolve())
+    other = f"sqlite:///{tmp_path / 'other.db'}"
+    train(compose_config(*SMOKE, "total_steps=400", "logger=[csv,mlflow]", f"mlflow.tracking_uri={other}"),
+          tmp_path / "run3")
+    assert len(MlflowClient(tracking_uri=other).search_runs(
+        [MlflowClient(tracking_uri=other).get_experiment_by_name("from-env").experiment_id])) == 1
+
+
 def test_unreachable_mlflow_is_one_warning_and_the_run_goes_on(mlflow_env, tmp_path):
     pytest.importorskip("mlflow")
     run_dir = tmp_path / "run"
@@ -159,38 +178,44 @@ def wandb_home(tmp_path, monkeypatch):
     return monkeypatch
 
 
-def key_of(item) -> str:
-    return item.key or "/".join(item.nested_key)  # W&B stores "charts/sps" as nested keys
+class WandbSpy:
+    """What rlgrad hands W&B, read through W&B's public API as it happens: each run that
+    ``wandb.init`` returns (id, name, project, mode, config), the steps and keys of each
+    ``Run.log``, and the run's summary just before ``Run.finish`` (W&B keeps no summary after it)."""
+
+    def __init__(self, monkeypatch):
+        import wandb
+
+        self.runs: list[dict] = []
+        real_init, real_log, real_finish = wandb.init, wandb.Run.log, wandb.Run.finish
+        spy = self
+
+        def init(*args, **kwargs):
+            run = real_init(*args, **kwargs)
+            spy.runs.append({"run": run, "id": run.id, "name": run.name, "project": run.project,
+                             "mode": run.settings.mode, "history": [], "summary": {}})
+            return run
+
+        def log(run, values, step=None, **kwargs):
+            spy.record(run)["history"].append({**values, "_step": step})
+            return real_log(run, values, step=step, **kwargs)
+
+        def finish(run, *args, **kwargs):
+            record = spy.record(run)
+            record["summary"], record["config"] = dict(run.summary), run.config.as_dict()
+            return real_finish(run, *args, **kwargs)
+
+        monkeypatch.setattr(wandb, "init", init)
+        monkeypatch.setattr(wandb.Run, "log", log)
+        monkeypatch.setattr(wandb.Run, "finish", finish)
+
+    def record(self, run) -> dict:
+        return next(r for r in self.runs if r["run"] is run)
 
 
-def offline_runs(run_dir: Path) -> list[dict]:
-    """Each offline file of the run, read back as W&B wrote it: id, name, config, history, summary."""
-    from wandb.proto import wandb_internal_pb2
-    from wandb.sdk.internal import datastore
-
-    runs = []
-    for path in sorted((run_dir / "wandb").glob("offline-run-*/run-*.wandb")):
-        run = {"config": {}, "history": [], "summary": {}}
-        store = datastore.DataStore()
-        store.open_for_scan(str(path))
-        while (data := store.scan_data()) is not None:
-            record = wandb_internal_pb2.Record()
-            record.ParseFromString(data)
-            kind = record.WhichOneof("record_type")
-            if kind == "run":
-                run["id"], run["name"] = record.run.run_id, record.run.display_name
-                run["config"].update({u.key: json.loads(u.value_json) for u in record.run.config.update})
-            elif kind == "config":
-                run["config"].update({u.key: json.loads(u.value_json) for u in record.config.update})
-            elif kind == "history":
-                items = {key_of(i): json.loads(i.value_json) for i in record.history.item}
-                run["history"].append({k: v for k, v in items.items() if not k.startswith("_")}
-                                      | {"_step": record.history.step.num})
-            elif kind == "summary":
-                run["summary"].update({key_of(u): json.loads(u.value_json) for u in record.summary.update})
-        store.close()
-        runs.append(run)
-    return runs
+def offline_dirs(wandb_dir: Path, run_id: str) -> list[Path]:
+    """W&B's documented layout: one ``offline-run-<time>-<id>`` folder per offline start of a run."""
+    return sorted(wandb_dir.glob(f"offline-run-*-{run_id}"))
 
 
 def wandb_points(runs: list[dict]) -> dict[str, list[int]]:
@@ -203,12 +228,15 @@ def wandb_points(runs: list[dict]) -> dict[str, list[int]]:
     return tags
 
 
-def test_wandb_offline_logs_the_run_and_resume_continues_it(wandb_home, tmp_path):
+def test_wandb_offline_logs_the_run_and_resume_continues_it(wandb_home, tmp_path, capsys):
+    spy = WandbSpy(wandb_home)
     run_dir = tmp_path / "a2c-cartpole" / "2026-01-01_00-00-00-000002"
     summary = train(compose_config(*RUN, "logger=[csv,wandb]", "wandb.mode=offline", "wandb.tags=[smoke]"), run_dir)
-    (run,) = offline_runs(run_dir)
-    assert run["name"] == "a2c-cartpole/2026-01-01_00-00-00-000002"
+    (run,) = spy.runs
+    assert run["name"] == "a2c-cartpole/2026-01-01_00-00-00-000002" and run["mode"] == "offline"
+    assert run["project"] == "rlgrad"  # rlgrad's fallback: neither wandb.project nor WANDB_PROJECT
     assert saved_state(run_dir) == {"wandb": {"run_id": run["id"]}}
+    assert len(offline_dirs(run_dir / "wandb", run["id"])) == 1  # W&B's files in the run directory
     assert run["config"]["algo"]["lr"] == 0.002 and run["config"]["model"]["hidden"] == [64, 64]
     assert run["config"]["total_steps"] == 600 and "resume" not in run["config"]
     assert wandb_points([run]) == points(run_dir)  # TensorBoard's tags at the env steps
@@ -217,18 +245,43 @@ def test_wandb_offline_logs_the_run_and_resume_continues_it(wandb_home, tmp_path
     assert run["summary"]["status"] == "completed"
 
     stopped = resumed_copy(run_dir, tmp_path)
-    result = run_cli("train", f"resume={stopped}", RAISED)
+    (stopped / "wandb-steps.txt").write_text((stopped / "wandb-steps.txt").read_text() + "12")  # a torn last line
+    spy.runs.clear()
+    result = run_main(capsys, "train", f"resume={stopped}", RAISED)
     assert result.returncode == 0, result.stderr
     assert noise(result) == []  # no banner, no sync hint, no warning
-    first, second = offline_runs(stopped)  # W&B offline: one more file of the same run
-    assert first == run and second["id"] == run["id"]
+    (second,) = spy.runs
+    assert second["id"] == run["id"] and len(offline_dirs(stopped / "wandb", run["id"])) == 2  # one more file, same id
     assert second["config"]["total_steps"] == 1000
-    steps = [row["_step"] for row in first["history"] + second["history"]]
-    assert steps == sorted(set(steps))  # no step twice, in order
     last = summary["env_steps"]
     after = {k: [s for s in v if s > last] for k, v in points(stopped).items()}
-    assert wandb_points([second]) == {k: v for k, v in after.items() if v}
+    assert wandb_points([second]) == {k: v for k, v in after.items() if v}  # only what the first run had not sent
     assert second["summary"]["env_steps"] == summary_of(stopped)["env_steps"]
+
+
+def test_wandb_settings_come_from_its_variables_unless_rlgrad_sets_them(wandb_home, tmp_path):
+    spy = WandbSpy(wandb_home)
+    elsewhere = tmp_path / "wandb-files"
+    for variable, value in (("WANDB_MODE", "offline"), ("WANDB_PROJECT", "from-env"), ("WANDB_DIR", str(elsewhere))):
+        wandb_home.setenv(variable, value)
+    run_dir = tmp_path / "run"
+    summary = train(compose_config(*SMOKE, "total_steps=400", "logger=[csv,wandb]"), run_dir)  # no wandb.* key
+    assert summary["status"] == "completed"
+    assert len(spy.runs) == 1, (run_dir / "train.log").read_text()
+    (run,) = spy.runs
+    assert run["mode"] == "offline" and run["project"] == "from-env"
+    assert len(offline_dirs(elsewhere / "wandb", run["id"])) == 1 and not (run_dir / "wandb").exists()
+    said = [line for line in (run_dir / "train.log").read_text().splitlines() if "wandb: run" in line]
+    assert len(said) == 1 and "mode offline, project from-env" in said[0] and str(elsewhere / "wandb") in said[0]
+
+    spy.runs.clear()
+    train(compose_config(*SMOKE, "total_steps=400", "logger=[csv,wandb]", "wandb.project=mine",
+                         f"wandb.dir={tmp_path / 'mine'}"), tmp_path / "run2")
+    (run,) = spy.runs
+    assert run["project"] == "mine" and offline_dirs(tmp_path / "mine" / "wandb", run["id"])  # rlgrad's values win
+    spy.runs.clear()
+    train(compose_config(*SMOKE, "total_steps=400", "logger=[csv,wandb]", "wandb.mode=disabled"), tmp_path / "run3")
+    assert [r["mode"] for r in spy.runs] == ["disabled"]
 
 
 def test_wandb_that_cannot_start_is_one_warning_and_the_run_goes_on(wandb_home, tmp_path, caplog):

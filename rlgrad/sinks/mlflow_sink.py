@@ -1,6 +1,8 @@
 """An MLflow run (``logger=[...,mlflow]``, the ``mlflow`` extra): the metrics.csv columns under the
 TensorBoard tags, evaluations, the resolved config as params and the summary's numbers as final
-metrics, in ``mlflow.experiment`` of ``mlflow.tracking_uri``.
+metrics, in ``mlflow.experiment`` of ``mlflow.tracking_uri``. Each left null is MLflow's to decide
+(``MLFLOW_EXPERIMENT_NAME``, ``MLFLOW_TRACKING_URI``; rlgrad's fallback experiment: ``rlgrad``); a
+value in rlgrad's config wins, and train.log says what was resolved.
 
 It talks to the store through :class:`mlflow.tracking.MlflowClient` rather than the fluent API:
 no process-wide active run, so runs trained one after another in one process (tests, sweeps
@@ -23,10 +25,14 @@ from pathlib import Path
 
 from rlgrad.sinks import run_name, scalar_tags, tracked_config
 
+log = logging.getLogger("rlgrad")
+run_log = logging.getLogger("rlgrad.run")  # train.log only: what the tracker resolved
+
 # MLflow retries an unreachable server 7 times with exponential backoff and a 120 s timeout: a
 # run would wait minutes before its one warning. rlgrad's defaults (the user's variables win):
 FAIL_FAST = {"MLFLOW_HTTP_REQUEST_MAX_RETRIES": "2", "MLFLOW_HTTP_REQUEST_BACKOFF_FACTOR": "1",
              "MLFLOW_HTTP_REQUEST_TIMEOUT": "20"}
+DEFAULT_EXPERIMENT = "rlgrad"  # when neither mlflow.experiment nor MLFLOW_EXPERIMENT_NAME says
 # What the summary's status makes of the MLflow run.
 RUN_STATUS = {"completed": "FINISHED", "solved": "FINISHED", "interrupted": "KILLED", "failed": "FAILED"}
 
@@ -97,14 +103,18 @@ class MlflowSink:
             new = [Param(k, v) for k, v in params.items() if k not in logged]
             changed = [RunTag(f"resumed.{k}", v) for k, v in params.items() if k in logged and logged[k] != v]
         else:
-            experiment = self.client.get_experiment_by_name(config.mlflow.experiment)
-            experiment_id = (experiment.experiment_id if experiment is not None
-                             else self.client.create_experiment(config.mlflow.experiment))
+            name = config.mlflow.experiment or os.environ.get("MLFLOW_EXPERIMENT_NAME") or DEFAULT_EXPERIMENT
+            experiment = self.client.get_experiment_by_name(name)
+            experiment_id = experiment.experiment_id if experiment is not None else self.client.create_experiment(name)
             run = self.client.create_run(experiment_id, run_name=run_name(run_dir),
                                          tags={"rlgrad.run_dir": str(Path(run_dir).resolve())})
             run_id = run.info.run_id
             new, changed = [Param(k, v) for k, v in params.items()], []
         self.run_id = run_id
+        import mlflow
+
+        run_log.info("mlflow: run %s in experiment %s of %s", run_id,
+                 self.client.get_experiment(run.info.experiment_id).name, config.mlflow.tracking_uri or mlflow.get_tracking_uri())
         for batch in chunks(new, 100):  # MLflow's limit of params per batch
             self.client.log_batch(run_id, params=batch)
         if changed:

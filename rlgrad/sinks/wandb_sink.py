@@ -1,14 +1,18 @@
 """A Weights & Biases run (``logger=[...,wandb]``, the ``wandb`` extra): the metrics.csv columns
 under the TensorBoard tags at W&B step = env step, evaluations, the resolved config as the run's
-config and the summary's values in the run summary. Its files go under ``<run_dir>/wandb/``
-(``wandb.mode=offline``: synced later with ``wandb sync``).
+config and the summary's values in the run summary.
+
+Settings: each ``wandb.*`` key left null is W&B's to decide (``WANDB_MODE``, ``WANDB_PROJECT``,
+``WANDB_ENTITY``, ``WANDB_DIR``); rlgrad's fallbacks are the project ``rlgrad`` and the run
+directory for W&B's files (``<run_dir>/wandb/``). A value in rlgrad's config wins. train.log
+says what was resolved.
 
 Resume: the run id is saved in every checkpoint and a resumed run continues that W&B run
 (online: ``resume="allow"``). W&B drops, with a warning, a step lower than one it has, and the
 points past the checkpoint that the interrupted process logged are already there: the sink starts
-after the last step the run has (online: the server's ``starting_step``; offline, where there is
-no server to ask, the run's earlier offline files), so nothing is logged twice and W&B has no
-reason to complain.
+after the last step the run has. Online the server says (``starting_step``); offline, where there
+is no server to ask, the sink's own record does: every step it sends offline is appended to
+``wandb-steps.txt`` in the run directory (one line per step, so a killed process leaves whole lines).
 """
 
 from __future__ import annotations
@@ -21,8 +25,12 @@ from pathlib import Path
 from rlgrad.sinks import first_line, run_name, scalar_tags, tracked_config
 
 log = logging.getLogger("rlgrad")
+run_log = logging.getLogger("rlgrad.run")  # train.log only: what the tracker resolved
 
 INIT_TIMEOUT = 30.0  # W&B waits 90 s for an unreachable server by default; WANDB_INIT_TIMEOUT wins
+DEFAULT_PROJECT = "rlgrad"  # when neither wandb.project nor WANDB_PROJECT says
+STEPS_FILE = "wandb-steps.txt"  # the steps sent to an offline W&B run, one per line
+LEGACY_MODES = {"dryrun": "offline", "run": "online"}  # WANDB_MODE's older names
 
 
 def settings(wandb):
@@ -33,28 +41,25 @@ def settings(wandb):
     return wandb.Settings(silent=True, console="off", init_timeout=timeout)
 
 
-def offline_last_step(directory: Path, run_id: str) -> int:
-    """The highest step in this run's earlier offline files (``wandb/offline-run-*-<id>``); -1: none.
+def resolved_options(options, run_dir: Path) -> dict:
+    """wandb.init's project, entity, mode and dir: rlgrad's value, else W&B's variable, else the fallback."""
+    return {
+        "project": options.project or os.environ.get("WANDB_PROJECT") or DEFAULT_PROJECT,
+        "entity": options.entity or os.environ.get("WANDB_ENTITY") or None,
+        # Read here at every start: W&B's settings singleton keeps the variable of its first run in a process.
+        "mode": options.mode or LEGACY_MODES.get(os.environ.get("WANDB_MODE", ""), os.environ.get("WANDB_MODE"))
+        or "online",
+        "dir": options.dir or os.environ.get("WANDB_DIR") or str(run_dir),
+    }
 
-    A file torn by a killed process counts up to its last whole record."""
-    from wandb.proto import wandb_internal_pb2
-    from wandb.sdk.internal import datastore
 
-    last = -1
-    for path in directory.glob(f"offline-run-*-{run_id}/run-{run_id}.wandb"):
-        store = datastore.DataStore()
-        try:
-            store.open_for_scan(str(path))
-            while (data := store.scan_data()) is not None:
-                record = wandb_internal_pb2.Record()
-                record.ParseFromString(data)
-                if record.WhichOneof("record_type") == "history":
-                    last = max(last, record.history.step.num)
-        except Exception:  # noqa: BLE001 - a torn tail: what was read stands
-            pass
-        finally:
-            store.close()
-    return last
+def last_sent_step(run_dir: Path) -> int:
+    """The highest step in ``wandb-steps.txt``; -1: none. A torn last line (a killed process) is skipped."""
+    path = Path(run_dir) / STEPS_FILE
+    if not path.exists():
+        return -1
+    steps = [int(line) for line in path.read_text().splitlines() if line.strip().isdigit()]
+    return max(steps, default=-1)
 
 
 class WandbSink:
@@ -67,33 +72,42 @@ class WandbSink:
         quiet = settings(wandb)
         wandb.setup(settings=quiet)  # before init: its log-in line is printed before init's settings apply
         options = config.wandb
+        resolved = resolved_options(options, Path(run_dir))
+        offline = resolved["mode"] == "offline"
         run_id = (saved or {}).get("run_id")
         resume = None
-        if run_id and options.mode == "online":
+        if run_id and resolved["mode"] == "online":
             resume = "allow"  # "must" would fail a run whose first start never reached the server
         values = tracked_config(config)
-        self.run = wandb.init(project=options.project, entity=options.entity, group=options.group,
-                              tags=list(options.tags) or None, name=run_name(run_dir), dir=str(run_dir),
-                              mode=options.mode, id=run_id, resume=resume,
+        Path(resolved["dir"]).mkdir(parents=True, exist_ok=True)
+        self.run = wandb.init(project=resolved["project"], entity=resolved["entity"], group=options.group,
+                              tags=list(options.tags) or None, name=run_name(run_dir), dir=resolved["dir"],
+                              mode=resolved["mode"], id=run_id, resume=resume,
                               config=None if run_id else values, settings=quiet)
         self.first_step = 0  # steps below it are the run's already
+        self.steps_file = Path(run_dir) / STEPS_FILE if offline else None
         try:
             if run_id:
                 # A raised budget (total_steps) changes a value the run has: W&B wants that said.
                 self.run.config.update(values, allow_val_change=True)
-                if options.mode == "offline":  # W&B ignores resume offline: a new offline file, same id
-                    self.first_step = offline_last_step(Path(run_dir) / "wandb", run_id) + 1
-                elif options.mode == "online":
+                if offline:  # W&B ignores resume offline: a new offline file, same id
+                    self.first_step = last_sent_step(Path(run_dir)) + 1
+                elif resolved["mode"] == "online":
                     self.first_step = int(self.run.starting_step or 0)
         except Exception:
             self.run.finish(exit_code=1)  # the sink is left out: its run must not stay open
             raise
         self.run_id = self.run.id
         self.exit_code = 0
+        run_log.info("wandb: run %s, mode %s, project %s, entity %s, files in %s", self.run_id, self.run.settings.mode,
+                 self.run.project, resolved["entity"] or "(your default)", Path(resolved["dir"]) / "wandb")
 
     def _log(self, values: dict[str, float], step: int) -> None:
         if values and step >= self.first_step:
             self.run.log(values, step=step)
+            if self.steps_file is not None:
+                with self.steps_file.open("a") as record:
+                    record.write(f"{step}\n")
 
     def log_row(self, row: dict) -> None:
         self._log(scalar_tags(row), int(row["step"]))

@@ -6,7 +6,9 @@
 # trial_seeds=N: N seed runs, seed_<s>/, in it); the search ends with optimization_results.yaml
 # (best_params, best_value) there. Each trial returns `optimized_metric` from its summary.json (with
 # trial_seeds: their trial_aggregate) to the sweeper. The study is in optuna.db: the same command,
-# re-run after the launcher died, continues it (hydra.sweeper.study_name=... starts another).
+# re-run after the launcher died, continues it (hydra.sweeper.study_name=... starts another). The study
+# remembers what it optimises (algo, env, objective, search space): a sweep of another is refused.
+# hydra.sweeper.storage=journal:PATH keeps it in Optuna's journal file instead (no database needed).
 # Budgets (total_steps, eval.*) are not set here, so experiment=smoke or command-line values apply.
 defaults:
   - override /algo: a2c
@@ -23,7 +25,6 @@ hydra:
   sweep:
     dir: outputs/hparams_search/${hydra.sweeper.study_name}   # one study, one directory: re-running continues it
   sweeper:
-    _target_: hydra_plugins.rlgrad_sweeper.ResumableOptunaSweeper             # the optuna sweeper, resumable
     sampler:
       _target_: optuna.samplers.TPESampler
       seed: 1234           # the same trials in the same order on every machine

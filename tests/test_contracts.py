@@ -375,7 +375,7 @@ def test_reinforce_returns_are_the_configured_ones(case):
     assert stats.returns == [6.0, 3.0] and stats.steps == 5
 
 
-# ---- 6. reward_scale -------------------------------------------------------------------------------
+# ---- 6. reward_scale and reward normalization ------------------------------------------------------
 def test_reward_scale_scales_targets_and_advantages_not_the_logged_returns():
     stats, batch, grads = tape_update("algo=nstep", "algo.reward_scale=0.1")
     # rows 5, 4, 3: .1 + .5 * 4 = 2.1, .1 + .5 * 2.1 = 1.15, .1 + .5 * 1.15 = .675; row 1: .1; row 0: .1 + .05
@@ -394,6 +394,38 @@ def test_reward_scale_leaves_every_logged_episode_return_raw(tmp_path):
     assert [float(r["return"]) for r in read_csv(tmp_path / "episodes.csv")] == [2.0, 3.0, 2.0, 3.0]
     assert [float(r["episode_return"]) for r in read_csv(tmp_path / "metrics.csv")] == [2.5, 2.5]
     assert [float(r["return_mean"]) for r in read_csv(tmp_path / "eval.csv")] == [2.0]  # the first episode
+
+
+def test_reward_normalization_divides_by_the_running_return_std_and_does_not_shift():
+    # The policy's return statistics before the update: 100 discounted returns of mean 3, variance 4.
+    def set_policy(policy):
+        set_tape_policy(policy, VALUES)
+        norm = policy.return_norm
+        norm.count.fill_(100.0)
+        norm.mean.fill_(3.0)
+        norm.var.fill_(4.0)
+
+    learner = make_learner(config_for(*TAPE, "algo=nstep", "algo.normalize_reward=true"), set_policy)
+    try:
+        stats = learner.update()
+    finally:
+        learner.close()
+    batch, grads = learner.agent.algorithm.batches[-1], {n: p.grad for n, p in learner.policy.named_parameters()}
+    # Every reward 1 is learned as 1 / std = .5 (shifted by the mean it would be (1 - 3) / 2 = -1):
+    # rows 5, 4, 3: .5 + .5 * 4 = 2.5, .5 + .5 * 2.5 = 1.75, .5 + .5 * 1.75 = 1.375; row 1: .5; row 0: .5 + .25
+    scaled = {0: 0.75, 1: 0.5, 3: 1.375, 4: 1.75, 5: 2.5}
+    close(grads["critic.0.weight"], critic_gradient(scaled, 0.5))
+    close(grads["actor.logits.weight"], actor_gradient({c: a / 5 for c, a in scaled.items()}, tape_actions(batch)))
+    assert stats.returns == [2.0, 3.0]  # logged raw
+    # Then the update adds the discounted returns so far of its 5 transitions (gamma .5, raw rewards,
+    # restarted after each episode end; reset rows add none): 1, 1.5 | 1, 1.5, 1.75.
+    running = np.array([1.0, 1.5, 1.0, 1.5, 1.75])
+    count = 100 + running.size
+    mean = (100 * 3.0 + running.sum()) / count
+    var = (100 * (4.0 + 3.0 ** 2) + (running ** 2).sum()) / count - mean ** 2
+    norm = learner.policy.return_norm
+    assert float(norm.count) == count
+    assert float(norm.mean) == pytest.approx(mean, rel=1e-6) and float(norm.var) == pytest.approx(var, rel=1e-6)
 
 
 # ---- 7. advantage normalization --------------------------------------------------------------------

@@ -10,8 +10,11 @@ import torch
 from conftest import SMOKE, compose_config, learning_rows, run_main, summary_of
 from rlgrad import checkpoint
 from rlgrad.artifacts import load_trained_policy
-from rlgrad.commands.export import export_run, random_observations, run_exported
+from rlgrad.build import build_agent
+from rlgrad.commands.export import export_run, exportable, random_observations, run_exported
 from rlgrad.config import load_config
+from rlgrad.envs import make_vec_env
+from rlgrad.evaluation import Evaluator
 from rlgrad.normalization import RunningNorm, merge, moments
 from rlgrad.optim import lr_schedule
 from rlgrad.train import train
@@ -41,6 +44,79 @@ def test_normalize_standardizes_and_clips_and_scale_keeps_the_sign():
     norm.add(moments(torch.tensor([[1.0], [3.0]])))  # mean 2, var 1
     assert norm.normalize(torch.tensor([[3.0], [100.0]])).squeeze(1).tolist() == pytest.approx([1.0, 2.0])
     assert norm.scale(torch.tensor([[-1.5]])).item() == pytest.approx(-1.5)  # divided by std 1, not centred
+
+
+class Watched:
+    """A policy as the evaluator sees it, keeping every observation it acted on and the actions it took."""
+
+    def __init__(self, policy):
+        self.policy, self.obs, self.actions = policy, [], []
+
+    def act(self, obs, *args, **kwargs):
+        actions = self.policy.act(obs, *args, **kwargs)
+        self.obs.append(obs.clone())
+        self.actions.append(actions.clone())
+        return actions
+
+    def __getattr__(self, name):
+        if name == "policy":  # not set yet (copy, pickle)
+            raise AttributeError(name)
+        return getattr(self.policy, name)
+
+
+# A Gaussian policy with a negligible std (e^-20): a sampled action is its distribution's mean to
+# about 1e-8, so the actions the collector and the evaluator took show the distribution they used.
+ACTING = ("env=pendulum", "env.vectorization=sync", "env.num_envs=2", "env.max_episode_steps=4", "algo=a2c",
+          "algo.n_steps=6", "model.normalize_obs=true", "model.sde=false", "model.init=default",
+          "model.log_std_init=-20")
+OBS_MEAN, OBS_VAR = [0.5, -0.5, 2.0], [0.09, 0.25, 4.0]  # Pendulum's (cos, sin, angular velocity)
+
+
+def test_the_policy_acts_on_the_observations_normalized_as_in_the_update_and_the_export():
+    config = load_config(compose_config(*ACTING))
+    agent = build_agent(config)
+    policy = agent.policy
+    with torch.no_grad():
+        policy.obs_norm.mean.copy_(torch.tensor(OBS_MEAN))
+        policy.obs_norm.var.copy_(torch.tensor(OBS_VAR))
+        policy.obs_norm.count.fill_(1000.0)
+
+    def normalized_mean(obs):  # the action distribution's mean, on the observations standardized by hand
+        z = ((obs - torch.tensor(OBS_MEAN)) / torch.sqrt(torch.tensor(OBS_VAR) + 1e-8)).clamp(-10.0, 10.0)
+        with torch.no_grad():
+            return policy.actor(policy.trunk(z)).mean
+
+    try:
+        batch = agent.collector.collect(6)
+    finally:
+        agent.close()
+    obs, actions = batch.obs[:6].flatten(0, 1), batch.actions.flatten(0, 1)
+    expected = normalized_mean(obs)
+    with torch.no_grad():
+        raw = policy.actor(policy.trunk(obs)).mean
+    assert (raw - expected).abs().max() > 0.05  # the statistics are far from the identity: raw input acts otherwise
+    close = dict(atol=1e-6, rtol=0.0)
+    torch.testing.assert_close(actions, expected, **close)  # the rollout's actions
+    with torch.no_grad():
+        update, _ = policy.evaluate_rollout(batch.obs.flatten(0, 1), obs.shape[0])
+        exported = exportable(policy, agent.envs.single_action_space)(obs)[0]
+    torch.testing.assert_close(update.mean, expected, **close)  # the distribution the update learns
+    torch.testing.assert_close(exported, expected, **close)  # and the export's action (within the bounds)
+
+    evaluator = Evaluator(config.env, episodes=2, device=torch.device("cpu"))
+    envs = make_vec_env(config.env, 2)
+    try:
+        first, _ = envs.reset(seed=3)
+        for deterministic in (True, False):
+            watched = Watched(policy)
+            evaluator.evaluate(watched, deterministic, seed=3)
+            assert len(watched.obs) == 4  # one episode of 4 steps in each of 2 envs
+            assert np.array_equal(watched.obs[0].numpy(), first)  # the policy is given raw observations
+            seen = torch.cat(watched.obs)
+            torch.testing.assert_close(torch.cat(watched.actions), normalized_mean(seen), **close)
+    finally:
+        evaluator.close()
+        envs.close()
 
 
 def test_learning_rate_schedule():

@@ -1,5 +1,6 @@
-"""Normalization statistics inside the policy: the running moments, saved and resumed with the
-weights, frozen in evaluation, folded into exported policies; learning-rate schedules."""
+"""Normalization statistics inside the policy: the running moments, the observations the policy acts
+on in the rollout and in evaluation, saved and resumed with the weights, frozen in evaluation,
+folded into exported policies; learning-rate schedules."""
 
 import shutil
 

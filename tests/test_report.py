@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
+from scipy.stats import mannwhitneyu, trim_mean
 
 from conftest import read_csv, run_cli, run_main
 from rlgrad.commands.report import (
@@ -26,6 +27,7 @@ from rlgrad.commands.report import (
     group_stats,
     interpolate_curve,
     iqm,
+    iqm_rows,
     match_names,
     mean_std,
     name_groups,
@@ -182,6 +184,30 @@ def test_iqm_is_the_mean_of_the_middle_half():
     assert math.isnan(iqm([]))
 
 
+# Ten seeds' returns, powers of two in no order: each subset of them has a mean of its own, so any
+# other trimming rule (rounding the cut up or to nearest, interpolated quartiles) gives another IQM.
+SEED_RETURNS = [256.0, 1.0, 32.0, 4.0, 512.0, 2.0, 64.0, 8.0, 128.0, 16.0]
+# By hand, floor(n / 4) cut from each end of the sorted first n:
+#   3: nothing cut, (1 + 32 + 256) / 3;  4: 1 | 4 32 | 256;  5: 1 | 4 32 256 | 512;
+#   7: 1 | 2 4 32 64 256 | 512;  10: 1 2 | 4 8 16 32 64 128 | 256 512
+HAND_IQM = {3: 289 / 3, 4: 18.0, 5: 292 / 3, 7: 71.6, 10: 42.0}
+
+
+@pytest.mark.parametrize("n", sorted(HAND_IQM))
+def test_the_iqm_of_n_runs_is_scipys_trimmed_mean(n):
+    x = SEED_RETURNS[:n]
+    assert trim_mean(x, 0.25) == pytest.approx(HAND_IQM[n], rel=1e-12)  # the hand count is scipy's
+    assert iqm(x) == pytest.approx(HAND_IQM[n], rel=1e-12)
+    # the IQM of each resampled row, as the bootstrap of the IQM difference takes it
+    rows = np.array([x, x[::-1], [v + 1.0 for v in x]])
+    np.testing.assert_allclose(iqm_rows(rows), trim_mean(rows, 0.25, axis=1), rtol=1e-12)
+    # the report's columns
+    summaries = [{"final_eval_return": v, "best_eval_return": 2 * v} for v in x]
+    row = group_stats(summaries)
+    assert row["final_return_iqm"] == pytest.approx(HAND_IQM[n], rel=1e-12)
+    assert row["best_return_iqm"] == pytest.approx(2 * HAND_IQM[n], rel=1e-12)
+
+
 def test_mean_std_uses_the_sample_std_over_seeds():
     assert mean_std([1.0, 2.0, 3.0, None]) == (2.0, 1.0)
     mean, std = mean_std([5.0])
@@ -284,8 +310,7 @@ def test_probability_of_improvement_is_the_normalized_mann_whitney_u():
     rng = np.random.default_rng(3)
     x, y = rng.integers(0, 5, size=7).tolist(), rng.integers(0, 5, size=9).tolist()  # many ties
     assert probability_of_improvement(x, y) == pytest.approx(_brute_force_probability(x, y))
-    stats = pytest.importorskip("scipy.stats")
-    u = stats.mannwhitneyu(x, y, alternative="two-sided").statistic
+    u = mannwhitneyu(x, y, alternative="two-sided").statistic
     assert probability_of_improvement(x, y) == pytest.approx(u / (len(x) * len(y)))
 
 
@@ -303,6 +328,46 @@ def test_bootstrap_cis_of_the_comparison_are_deterministic_and_cover_the_estimat
     # a group against itself shifted by 10 is exactly 10.
     shifted = bootstrap_difference_ci([v + 10 for v in y], y, statistic=lambda a: a.mean(axis=1))
     assert shifted[0] <= 10.0 + 1e-9 and shifted[1] >= 10.0 - 1e-9
+
+
+def test_the_comparison_cis_resample_each_group_on_its_own():
+    # A group against an identical copy of itself. Resampled with the same indices, each resample would
+    # meet itself: P(X > Y) exactly 1/2 and an IQM difference of exactly 0, both intervals points.
+    # Resampled each on its own (rliable), 2 runs [0, 1] per group draw (0, 0), (0, 1), (1, 0) or
+    # (1, 1), each with probability 1/4; x = (1, 1) against y = (0, 0), probability 1/16 (well above
+    # the 2.5 % tail), gives P = 1 and a difference of 1, and the reverse P = 0 and -1: the 95 %
+    # intervals are [0, 1] and [-1, 1] exactly.
+    assert bootstrap_probability_ci([0.0, 1.0], [0.0, 1.0]) == (0.0, 1.0)
+    assert bootstrap_difference_ci([0.0, 1.0], [0.0, 1.0]) == (-1.0, 1.0)
+    # What the report compares: five seeds against the same five.
+    x = [480.0, 500.0, 350.0, 420.0, 390.0]
+    c = compare(x, list(x))
+    assert c["prob_improvement"] == 0.5 and c["iqm_difference"] == 0.0
+    assert c["prob_improvement_low"] < 0.4 and c["prob_improvement_high"] > 0.6
+    assert c["iqm_difference_low"] < -20.0 and c["iqm_difference_high"] > 20.0
+
+
+def test_the_difference_ci_draws_the_runs_of_each_group_uniformly_and_independently():
+    drawn = []
+
+    def mean_of_rows(samples):  # the statistic sees every resample it is given
+        drawn.append(samples.copy())
+        return samples.mean(axis=1)
+
+    x, y = np.arange(5.0), np.arange(5.0) + 10.0  # a value says its group and which run was drawn
+    low, high = bootstrap_difference_ci(x, y, statistic=mean_of_rows, resamples=4000, seed=7)
+    assert len(drawn) == 2
+    xs, ys = sorted(drawn, key=lambda d: d.max())
+    assert xs.shape == ys.shape == (4000, 5) and xs.max() < 10.0 <= ys.min()  # within its own group
+    ix, iy = xs.astype(int), (ys - 10.0).astype(int)
+    for index in (ix, iy):  # with replacement, each run a fifth of the draws
+        np.testing.assert_allclose(np.bincount(index.ravel(), minlength=5) / index.size, 0.2, atol=0.01)
+    # Independent draws pick the same run at a place a fifth of the time (shared indices: always),
+    # and the same whole resample almost never.
+    assert (ix == iy).mean() == pytest.approx(0.2, abs=0.01)
+    assert (ix == iy).all(axis=1).mean() < 0.01
+    # The interval is the 2.5 and 97.5 percentiles of these resamples' differences.
+    assert (low, high) == pytest.approx(tuple(np.quantile(xs.mean(axis=1) - ys.mean(axis=1), [0.025, 0.975])))
 
 
 def test_compare_needs_three_seeds_on_each_side():

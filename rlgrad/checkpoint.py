@@ -11,6 +11,7 @@ import os
 import pickle
 import random
 import re
+import shlex
 import warnings
 from pathlib import Path
 
@@ -90,6 +91,39 @@ class CheckpointRotation:
         periodic = sorted(self.directory.glob("step_*.pt"), key=lambda p: int(p.stem.split("_")[1]))
         for old in periodic[:-self.keep]:
             old.unlink(missing_ok=True)
+
+
+def unsaved_envs(payload: dict) -> str | None:
+    """The training envs a checkpoint could not save, in words (``Acrobot-v1, env.vectorization=envpool``),
+    or None when it holds every rank's: then ``resume=`` continues exactly.
+
+    An async run's envs always start new episodes (its runs are not reproducible anyway): None.
+    A sync checkpoint without ``rank_states`` (written before they were saved) lacks ranks > 0.
+    """
+    config = payload.get("config") or {}
+    parallel, env = config.get("parallel") or {}, config.get("env") or {}
+    if parallel.get("mode") == "async":
+        return None
+    states = [payload.get("env_state"), *(rank.get("env_state") for rank in payload.get("rank_states") or [])]
+    if "rank_states" not in payload and parallel.get("mode") == "sync":
+        states += [None] * (int(parallel.get("workers") or 1) - 1)
+    missing = [rank for rank, state in enumerate(states) if state is None]
+    if not missing:
+        return None
+    what = f"{env.get('id')}, env.vectorization={env.get('vectorization')}"
+    if len(missing) < len(states):
+        what += f", of worker{'s' if len(missing) > 1 else ''} {', '.join(map(str, missing))}"
+    return what
+
+
+def resume_overrides(payload: dict | None) -> list[str]:
+    """What ``rlgrad train resume=RUN_DIR`` needs beside it to continue from ``payload`` (None: unknown)."""
+    return ["resume_new_episodes=true"] if payload and unsaved_envs(payload) else []
+
+
+def continue_command(run_dir: Path | str, payload: dict | None) -> str:
+    """The command that continues the run in ``run_dir`` from its checkpoint ``payload``."""
+    return shlex.join(["rlgrad", "train", f"resume={run_dir}", *resume_overrides(payload)])
 
 
 def rng_state() -> dict:

@@ -94,23 +94,31 @@ class Learner:
         """Stop learning; returns what arrived meanwhile (nothing: this learner stops between updates)."""
         return UpdateStats()
 
+    def rank_state(self) -> dict:
+        """What is this process's own (the replicas share the rest): RNG, envs, collector, algorithm."""
+        return {
+            "rng": checkpoint.rng_state(),
+            "collector": self.agent.collector.state_dict(),
+            "algorithm": self.agent.algorithm.state_dict(),
+            "env_state": get_env_state(self.agent.envs),
+        }
+
     def state_dict(self) -> dict:
         envs = self.agent.envs
         return {
             "model": self.policy.state_dict(),
             "optimizer": self.optimizer.state_dict(),
-            "rng": checkpoint.rng_state(),
-            "collector": self.agent.collector.state_dict(),
-            "algorithm": self.agent.algorithm.state_dict(),
-            "env_state": get_env_state(envs),
+            **self.rank_state(),
             "spaces": {"observation": str(envs.single_observation_space), "action": str(envs.single_action_space)},
         }
 
     def load_state_dict(self, payload: dict) -> bool:
-        """Restore a checkpoint; returns whether the envs were restored (if not, they start new episodes)."""
+        """Restore a checkpoint; returns whether the envs were restored (if not, they start new episodes).
+        Without ``rng`` (a rank whose own state the checkpoint lacks) the RNG keeps its seeded stream."""
         self.policy.load_state_dict(payload["model"])
         self.optimizer.load_state_dict(payload["optimizer"])
-        checkpoint.set_rng_state(payload["rng"])
+        if payload.get("rng") is not None:
+            checkpoint.set_rng_state(payload["rng"])
         restored = set_env_state(self.agent.envs, payload.get("env_state"))
         self.agent.collector.load_state_dict(payload["collector"], env_restored=restored)
         self.agent.algorithm.load_state_dict(payload.get("algorithm"), env_restored=restored)

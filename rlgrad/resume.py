@@ -74,12 +74,13 @@ def prepare_resume(cfg: DictConfig, task_overrides: list[str]) -> tuple[TrainCon
             OmegaConf.update(merged, key, OmegaConf.select(cfg, key), force_add=True)
     merged.resume = str(run_dir)
     config = load_config(merged)
-    if payload.get("env_state") is None and config.parallel.mode != "async" and not config.resume_new_episodes:
+    unsaved = checkpoint.unsaved_envs(payload)
+    if unsaved and not config.resume_new_episodes:
         # Exact or refused: a run whose envs were not saved would silently differ from itself.
         raise ConfigError(
-            f"resume={cfg.resume}: the run's envs ({config.env.id}, env.vectorization={config.env.vectorization}) "
-            "could not be saved in its checkpoint, so it cannot continue exactly; add resume_new_episodes=true "
-            "to continue with new episodes (the resumed run then differs from an uninterrupted one)"
+            f"resume={cfg.resume}: the run's envs ({unsaved}) could not be saved in its checkpoint, so it cannot "
+            "continue exactly; add resume_new_episodes=true to continue with new episodes (the resumed run then "
+            "differs from an uninterrupted one)"
         )
     steps = payload["counters"]["env_steps"]
     if steps >= config.total_steps:

@@ -29,9 +29,10 @@ from rlgrad.build import (
     resolve_device,
     scaled_lr,
 )
-from rlgrad.checkpoint import CheckpointRotation
+from rlgrad.checkpoint import CheckpointRotation, continue_command
+from rlgrad.checkpoint import load as load_checkpoint
 from rlgrad.config import TrainConfig, resolve_stop_return, to_container
-from rlgrad.errors import RunInterrupted, TrainingFailed
+from rlgrad.errors import CheckpointError, RunInterrupted, TrainingFailed
 from rlgrad.learner import Learner
 from rlgrad.progress import Progress
 from rlgrad.rundir import RunLog
@@ -141,8 +142,9 @@ class Trainer:
             self.run_log.info(message)
 
     # ---- state -------------------------------------------------------------------------------
-    def payload(self, policy: torch.nn.Module | None = None) -> dict:
-        """A checkpoint of the run; ``policy``: weights to save instead of the learner's own."""
+    def payload(self, policy: torch.nn.Module | None = None, ranks: list[dict] | None = None) -> dict:
+        """A checkpoint of the run; ``policy``: weights to save instead of the learner's own;
+        ``ranks``: the other ranks' own states (:meth:`rank_states`), for a checkpoint to resume from."""
         payload = {
             **self.learner.state_dict(),
             "counters": asdict(self.counters) | {"wall_seconds": self.wall_seconds()},
@@ -150,9 +152,19 @@ class Trainer:
             "config": self.config_dict,
             "sinks": self.sinks.state() if self.sinks is not None else {},
         }
+        if ranks is not None and self.world.size > 1:
+            payload["rank_states"] = ranks
         if policy is not None and policy is not self.learner.policy:
             payload["model"] = policy.state_dict()
         return payload
+
+    def rank_states(self) -> list[dict] | None:
+        """Ranks 1.. own states (RNG, envs, collector, algorithm) on rank 0, None on the others.
+        Every rank calls it at the same point: in a parallel run it is a collective."""
+        if self.world.size == 1:
+            return []
+        states = self.world.gather(self.learner.rank_state())
+        return None if states is None else states[1:]
 
     def load_state_dict(self, payload: dict) -> None:
         restored = self.learner.load_state_dict(payload)
@@ -202,9 +214,11 @@ class Trainer:
                     if self.schedule.due("eval", step) and self.evaluate():
                         status = "solved"
                         break
-                    if self.schedule.due("checkpoint", step) and self.is_main:
-                        self.checkpoints.save_periodic(step, self.payload())
-                        self.note(f"checkpoint at step {step:,}")
+                    if self.schedule.due("checkpoint", step):
+                        ranks = self.rank_states()
+                        if self.is_main:
+                            self.checkpoints.save_periodic(step, self.payload(ranks=ranks))
+                            self.note(f"checkpoint at step {step:,}")
                     if stats.stop:
                         status = "interrupted"
                         break
@@ -228,8 +242,9 @@ class Trainer:
                 if self.evaluator is not None:
                     self.evaluator.close()
             summary = self.finish(status, error, save=status != "failed")
-        if status == "interrupted":
-            raise RunInterrupted(signals.received or signal.SIGINT, self.run_dir, self.counters.env_steps)
+        if status == "interrupted":  # the run directory is rank 0's (a torchrun rank > 0 has a scratch one)
+            raise RunInterrupted(signals.received or signal.SIGINT, self.run_dir if self.is_main else None,
+                                 self.counters.env_steps)
         if failure is not None:
             raise failure
         return summary
@@ -327,7 +342,17 @@ class Trainer:
             "train_sps": round(c.env_steps / max(wall - c.eval_seconds, 1e-9), 1),
             "workers": self.learner.workers,
             "error": error,
+            "continue_with": None,  # an interrupted run: the command that continues it
         }
+
+    def continue_command(self, payload: dict | None) -> str | None:
+        """The command that continues this run from ``payload`` (None: from ``last.pt``, if any)."""
+        if payload is None:  # stopped at once (a second Ctrl-C): the last checkpoint on disk
+            try:
+                payload = load_checkpoint(rundir.checkpoint_path(self.run_dir))
+            except CheckpointError:
+                return None
+        return continue_command(self.run_dir.absolute(), payload)
 
     def finish(self, status: str, error: str | None, save: bool) -> dict:
         """Stop the learner, write the last row, checkpoint and summary; returns the summary."""
@@ -335,13 +360,17 @@ class Trainer:
         if status == "solved" and self.evaluated is not None and self.evaluated is not self.learner.policy:
             self.learner.policy.load_state_dict(self.evaluated.state_dict())  # the weights that solved it
         summary = self.summary(status, error)
+        ranks = self.rank_states() if save else None  # every rank is here when a checkpoint is saved
         if not self.is_main:
             return summary
         if self.pending.updates and status in rundir.FINISHED:
             # An interrupted run keeps its partial row in the checkpoint: resuming completes it.
             self.log_row()
+        payload = self.payload(ranks=ranks) if save else None
         if save:
-            self.checkpoints.save_last(self.payload())
+            self.checkpoints.save_last(payload)
+        if status == "interrupted":
+            summary["continue_with"] = self.continue_command(payload)
         try:
             if self.sinks is not None:
                 try:

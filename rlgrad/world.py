@@ -1,8 +1,9 @@
 """The processes of a run, as the learner and the trainer see them: a *world* of ``size`` ranks.
 
-Two operations cross processes: :meth:`exchange` (once per update: average the gradients, total
-the env steps, gather the finished episodes, agree on a stop, add up normalization moments) and
-:meth:`broadcast_flag` (rank 0's decision after an evaluation). :class:`LocalWorld` is one
+Three operations cross processes: :meth:`exchange` (once per update: average the gradients, total
+the env steps, gather the finished episodes, agree on a stop, add up normalization moments),
+:meth:`broadcast_flag` (rank 0's decision after an evaluation) and :meth:`gather` (every rank's
+own state for rank 0's checkpoint). :class:`LocalWorld` is one
 process; the world of sync runs (``rlgrad.parallel.world.SyncWorld``) packs an exchange into one
 sum over the ranks (torch.distributed's, or shared memory's on one machine).
 """
@@ -30,6 +31,9 @@ class World(Protocol):
     def broadcast_flag(self, flag: bool) -> bool:
         """Rank 0's ``flag``, on every rank."""
 
+    def gather(self, state: object) -> list | None:
+        """Every rank's ``state`` (picklable), in rank order, on rank 0; None on the other ranks."""
+
 
 class LocalWorld:
     rank = 0
@@ -42,3 +46,6 @@ class LocalWorld:
 
     def broadcast_flag(self, flag: bool) -> bool:
         return flag
+
+    def gather(self, state: object) -> list | None:
+        return [state]

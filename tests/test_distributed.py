@@ -598,3 +598,35 @@ def test_two_workers_learn_cartpole(tmp_path, overrides):
                                    "checkpoint.every_steps=0"), tmp_path)
     assert summary["status"] == "solved", summary
     assert summary["workers"] == 2
+
+
+def _take_the_lock_and_die(lock) -> None:
+    lock.acquire()
+    os._exit(0)  # nothing releases a semaphore its dead holder took
+
+
+def test_a_rank_waiting_for_a_lock_a_dead_worker_held_raises_peer_lost(monkeypatch):
+    """A worker killed while it held the shared sum's lock: the others raise instead of hanging."""
+    monkeypatch.setattr(world_module, "LOCK_TIMEOUT", 0.5)
+    ctx = mp.get_context("fork")
+    slots = SharedSlots.create(2, ctx)
+    holder = ctx.Process(target=_take_the_lock_and_die, args=(slots.lock,))
+    holder.start()
+    holder.join(timeout=30)
+    assert holder.exitcode == 0
+    waiting, outcome = SharedMemorySum(slots, 0), {}
+
+    def exchange():
+        try:
+            waiting(torch.zeros(3, dtype=torch.float64))
+        except PeerLost as exc:
+            outcome["error"] = str(exc)
+
+    start = time.monotonic()
+    thread = threading.Thread(target=exchange, daemon=True)  # daemon: a hang must not keep pytest alive
+    thread.start()
+    thread.join(timeout=10)
+    assert not thread.is_alive(), "the wait for the lock hung"
+    assert time.monotonic() - start < 5
+    error = outcome["error"]
+    assert "worker 0" in error and "0.5 s" in error and "\n" not in error

@@ -2,6 +2,7 @@
 
 import os
 import pickle
+import shlex
 import shutil
 import signal
 from pathlib import Path
@@ -15,6 +16,7 @@ from rlgrad import checkpoint
 from rlgrad.atomic import PAUSE_ENV
 from rlgrad.config import load_config
 from rlgrad.errors import CheckpointError, Diverged
+from rlgrad.learner import Learner
 from rlgrad.train import train
 from rlgrad.trainer import build_trainer
 
@@ -161,6 +163,118 @@ def test_signal_saves_and_resume_continues_exactly(tmp_path, signum, code, capsy
     train(compose_config(*LONG_RUN, "progress=none", f"total_steps={target}"), reference)
     assert learning_rows(run_dir / "metrics.csv") == learning_rows(reference / "metrics.csv")
     assert summary_of(run_dir)["status"] == "completed"
+
+
+def sigterm_at_update(monkeypatch, n: int) -> None:
+    """This process sends itself SIGTERM during its ``n``-th update, as SLURM or ``kill`` would."""
+    update, calls = Learner.update, {"n": 0}
+
+    def update_then_sigterm(self, *args, **kwargs):
+        calls["n"] += 1
+        if calls["n"] == n:
+            os.kill(os.getpid(), signal.SIGTERM)
+        return update(self, *args, **kwargs)
+
+    monkeypatch.setattr(Learner, "update", update_then_sigterm)
+
+
+def printed_command(stderr: str) -> list[str]:
+    """The arguments of the command an interrupted run printed, after ``rlgrad``."""
+    lines = [line for line in stderr.splitlines() if "continue with: " in line]
+    assert len(lines) == 1, stderr
+    command = shlex.split(lines[0].split("continue with: ", 1)[1], comments=True)
+    assert command[:2] == ["rlgrad", "train"], lines[0]
+    return command[1:]
+
+
+# env=acrobot picks envpool, whose C++ envs cannot be saved: the command must say how to go on anyway.
+ENVPOOL_RUN = ("env=acrobot", "experiment=smoke", "progress=none", "total_steps=400", "eval.every_steps=0",
+               "eval.episodes=1", "checkpoint.every_steps=0", "log_every_steps=100")
+
+
+def test_the_command_printed_after_sigterm_of_an_envpool_run_works_as_printed(tmp_path, capsys, monkeypatch):
+    pytest.importorskip("envpool")
+    run_dir = tmp_path / "run"
+    sigterm_at_update(monkeypatch, 3)
+    stopped = run_main(capsys, "train", *ENVPOOL_RUN, f"hydra.run.dir={run_dir}")
+    monkeypatch.undo()
+    assert stopped.returncode == 143, stopped.stderr
+    payload = checkpoint.load(run_dir / "checkpoints" / "last.pt")
+    assert payload["config"]["env"]["vectorization"] == "envpool" and payload["env_state"] is None
+    line = next(line for line in stopped.stderr.splitlines() if "continue with: " in line)
+    assert "resume_new_episodes=true" in line and "Acrobot-v1" in line and "envpool" in line  # and says why
+    command = printed_command(stopped.stderr)
+    assert command == ["train", f"resume={run_dir}", "resume_new_episodes=true"]
+    assert summary_of(run_dir)["continue_with"] == shlex.join(["rlgrad", *command])  # for scripts (SLURM)
+    resumed = run_main(capsys, *command)
+    assert resumed.returncode == 0, resumed.stderr
+    assert "the training envs start new episodes" in resumed.stdout + resumed.stderr
+    summary = summary_of(run_dir)
+    assert summary["status"] == "completed" and summary["env_steps"] >= 400 and summary["continue_with"] is None
+
+
+def test_an_interrupted_sweep_job_says_how_to_continue_and_its_summary_holds_the_command(tmp_path, capsys,
+                                                                                        monkeypatch):
+    """What a SLURM job preempted by SIGTERM leaves: the command in its log and in summary.json,
+    which the README's requeue loop runs."""
+    pytest.importorskip("envpool")
+    sweep = tmp_path / "sweep"
+    sigterm_at_update(monkeypatch, 3)
+    stopped = run_main(capsys, "train", "-m", *ENVPOOL_RUN, f"hydra.sweep.dir={sweep}")
+    monkeypatch.undo()
+    assert stopped.returncode == 143, stopped.stderr
+    run_dir = sweep / "0"
+    assert printed_command(stopped.stderr) == ["train", f"resume={run_dir}", "resume_new_episodes=true"]
+    summary = summary_of(run_dir)
+    assert summary["status"] == "interrupted"
+    command = shlex.split(summary["continue_with"])
+    assert command == ["rlgrad", "train", f"resume={run_dir}", "resume_new_episodes=true"]
+    resumed = run_main(capsys, *command[1:])
+    assert resumed.returncode == 0, resumed.stderr
+    assert summary_of(run_dir)["status"] == "completed"
+
+
+def test_an_exact_run_prints_the_plain_command(tmp_path, capsys, monkeypatch):
+    run_dir = tmp_path / "run"
+    sigterm_at_update(monkeypatch, 3)
+    stopped = run_main(capsys, "train", "experiment=smoke", "progress=none", "env.vectorization=sync",
+                       f"hydra.run.dir={run_dir}")
+    monkeypatch.undo()
+    assert stopped.returncode == 143, stopped.stderr
+    assert printed_command(stopped.stderr) == ["train", f"resume={run_dir}"]
+    assert "#" not in next(line for line in stopped.stderr.splitlines() if "continue with: " in line)
+
+
+# Two sync workers (8 envs each), a constant learning rate (see LONG_RUN below) and evaluations.
+SYNC_RUN = ("algo=da2c", "total_steps=400000", "log_every_steps=250", "eval.every_steps=1000", "eval.episodes=2",
+            "checkpoint.every_steps=0", "seed=5", "algo.lr_schedule=constant", "env.max_episode_steps=200")
+
+
+def test_a_sync_run_of_two_workers_stopped_by_sigterm_resumes_exactly(tmp_path, capsys):
+    run_dir = tmp_path / "run"
+    proc = start_run(run_dir, *SYNC_RUN)
+    wait_for(lambda: metric_rows(run_dir) >= 2)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 143, err
+    stopped_at = summary_of(run_dir)["env_steps"]
+    payload = checkpoint.load(run_dir / "checkpoints" / "last.pt")
+    assert payload["counters"]["env_steps"] == stopped_at
+    assert payload["env_state"] is not None and payload["rank_states"][0]["env_state"] is not None  # every rank's
+    command = printed_command(err)
+    assert command == ["train", f"resume={run_dir}"]
+
+    target = stopped_at + 1500  # an evaluation and a few rows past the stop
+    resumed = run_main(capsys, *command, f"total_steps={target}")
+    assert resumed.returncode == 0, resumed.stderr
+    assert "was not restored" not in resumed.stdout + resumed.stderr
+    reference = tmp_path / "reference"
+    train(compose_config(*SYNC_RUN, "progress=none", f"total_steps={target}"), reference)
+    for name in ("metrics.csv", "eval.csv", "episodes.csv"):
+        assert learning_rows(run_dir / name) == learning_rows(reference / name), name
+    final = [checkpoint.load(d / "checkpoints" / "last.pt")["model"] for d in (run_dir, reference)]
+    assert final[0].keys() == final[1].keys()
+    assert all(torch.equal(final[0][k], final[1][k]) for k in final[0])
 
 
 @pytest.mark.parametrize("keep", [0, 2])

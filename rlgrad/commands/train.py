@@ -12,7 +12,6 @@ import copy
 import json
 import os
 import re
-import shlex
 import sys
 from pathlib import Path
 
@@ -60,12 +59,7 @@ def train_command(args: list[str], debug: bool) -> None:
     try:
         entry()
     except RunInterrupted as exc:
-        if exc.run_dir is None:
-            print(f"rlgrad: {exc}; checkpoint and summary saved", file=sys.stderr)
-        else:
-            where = shown_path(Path(exc.run_dir))
-            print(f"rlgrad: {exc}; checkpoint and summary saved in {where}\n"
-                  f"rlgrad: continue with: rlgrad train resume={shlex.quote(str(where))}", file=sys.stderr)
+        report_interrupted(exc)  # said already by the job, unless it ended outside one
         sys.exit(exc.exit_code)
     except (HydraException, OmegaConfBaseException) as exc:
         if debug:
@@ -85,6 +79,29 @@ def train_command(args: list[str], debug: bool) -> None:
             os.environ.pop("HYDRA_FULL_ERROR", None)
         else:
             os.environ["HYDRA_FULL_ERROR"] = previous
+
+
+def report_interrupted(exc: RunInterrupted) -> None:
+    """Where an interrupted run is and the command that continues it, as its checkpoint allows:
+    with ``resume_new_episodes=true`` where the envs could not be saved, and why. Said once."""
+    if getattr(exc, "reported", False):
+        return
+    exc.reported = True
+    if exc.run_dir is None:
+        print(f"rlgrad: {exc}; checkpoint and summary saved", file=sys.stderr, flush=True)
+        return
+    from rlgrad import checkpoint
+    from rlgrad.errors import CheckpointError
+
+    where = shown_path(Path(exc.run_dir))
+    try:
+        payload = checkpoint.load(rundir.checkpoint_path(exc.run_dir))
+    except CheckpointError:  # none was written (stopped at once before the first): resume= will say so
+        payload = None
+    unsaved = checkpoint.unsaved_envs(payload) if payload else None
+    why = f"  # its envs ({unsaved}) could not be saved: the run goes on with new episodes" if unsaved else ""
+    print(f"rlgrad: {exc}; checkpoint and summary saved in {where}\n"
+          f"rlgrad: continue with: {checkpoint.continue_command(where, payload)}{why}", file=sys.stderr, flush=True)
 
 
 def _hydra_message(exc: BaseException, args: list[str] = ()) -> str:
@@ -169,6 +186,9 @@ def hydra_task(cfg: DictConfig):
 
     try:
         return _run_job(cfg)
+    except RunInterrupted as exc:
+        report_interrupted(exc)  # in this job's own output: a SLURM job's log says how to continue it
+        raise
     except (UserError, TrainingFailed, OSError) as exc:
         if debugging():
             raise

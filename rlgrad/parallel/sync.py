@@ -4,6 +4,8 @@ Every rank is a full learner with its own envs and an identical replica of the p
 same initial weights, env seeds offset by rank); each update's one exchange averages the
 gradients (:class:`~rlgrad.parallel.world.SyncWorld`), and every replica takes the same optimizer
 step on the same averaged gradient, so the replicas stay bit-identical without sending weights.
+A checkpoint holds every rank's own state (RNG, envs, collector), so a resumed run is the run
+left alone, bit for bit.
 On the CPU the ranks sum through shared memory the launching process made; on GPUs through
 nccl, rendezvousing on a TCP store the launching process holds. Rank 0 writes the run directory
 and hands its summary back over its pipe (the final report's ``result``), whether the run ended
@@ -38,10 +40,16 @@ log = logging.getLogger("rlgrad")
 
 
 def rank_payload(payload: dict | None, rank: int) -> dict | None:
-    """What rank ``rank`` resumes from: rank 0's checkpoint, without rank 0's env state."""
+    """What rank ``rank`` resumes from: the shared part of rank 0's checkpoint with the rank's own
+    state (RNG, envs, collector, algorithm: ``rank_states``). A rank the checkpoint has none for
+    (one from before rank states were saved, or a larger torchrun world) keeps its seeded RNG and
+    starts new episodes."""
     if payload is None or rank == 0:
         return payload
-    return {**payload, "env_state": None}
+    others = payload.get("rank_states") or []
+    if rank - 1 < len(others):
+        return {**payload, **others[rank - 1]}
+    return {**payload, "rng": None, "env_state": None}
 
 
 def join_world(rank: int, nprocs: int, rendezvous: SharedSlots | int, device_name: str = "cpu") -> SyncWorld:

@@ -11,7 +11,9 @@ so the sum gives every rank the summed gradients (then divided by the world size
 moments of the normalization statistics, every rank's steps and finished episodes, and whether
 any rank asked to stop. float64 holds every float32 gradient, step count and episode return
 exactly. A second, rarer sum carries the episodes past the first ``C = EPISODES_PER_EXCHANGE`` of
-any rank (every rank learns from the first round that it is needed).
+any rank (every rank learns from the first round that it is needed). At a checkpoint,
+:meth:`SyncWorld.gather` brings every rank's own state (its envs, collector and RNG) to rank 0 in
+two more sums: each rank's byte count, then the bytes, one value per byte, in disjoint ranges.
 
 Two ways to sum, one :class:`SyncWorld`:
 
@@ -30,6 +32,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import pickle
 import time
 from dataclasses import dataclass
 from datetime import timedelta
@@ -122,11 +125,37 @@ class SyncWorld:
         self._sum("flag broadcast", value)  # only rank 0 adds anything
         return bool(value.item())
 
+    def gather(self, state: object) -> list | None:
+        """Every rank's picklable ``state`` in rank order on rank 0 (None on the others).
+
+        Bytes travel as float64 values 0..255, each rank's in a range of its own: a sum of one
+        value and zeros, exact. Rank 0's own state does not travel.
+        """
+        data = b"" if self.is_main else pickle.dumps(state, protocol=pickle.HIGHEST_PROTOCOL)
+        sizes = torch.zeros(self.size, dtype=torch.float64, device=self.device)
+        sizes[self.rank] = len(data)
+        self._sum("state gather", sizes)
+        sizes = [int(n) for n in sizes.tolist()]
+        starts = [sum(sizes[:r]) for r in range(self.size)]
+        buffer = torch.zeros(sum(sizes), dtype=torch.float64, device=self.device)
+        if data:
+            mine = torch.frombuffer(bytearray(data), dtype=torch.uint8)
+            buffer[starts[self.rank]:starts[self.rank] + len(data)] = mine.to(self.device, torch.float64)
+        self._sum("state gather", buffer)
+        if not self.is_main:
+            return None
+        raw = buffer.to(torch.uint8).cpu().numpy().tobytes()
+        return [state, *(pickle.loads(raw[starts[r]:starts[r] + sizes[r]]) for r in range(1, self.size))]
+
 
 # ---- the shared-memory sum of a local CPU run --------------------------------------------------------
 SHARED_CHUNK = 1 << 15  # float64 values per rank and round (256 KiB); longer vectors take several rounds
 SPIN_SECONDS = 0.002  # a wait first yields the core in a loop (the usual wait is microseconds) ...
 SLEEP_SECONDS = 0.0002  # ... then sleeps between checks (a peer evaluating, or more workers than cores)
+# The lock is held for an instant: a wait this long means a worker died holding it (a semaphore
+# stays taken when its holder dies). A waiter also stops at once when the launcher aborts.
+LOCK_TIMEOUT = 60.0
+LOCK_POLL = 0.05  # s between a lock waiter's checks of the abort flag
 
 
 @dataclass
@@ -172,12 +201,28 @@ class SharedMemorySum:
             self.round += 1
             rows = self.slots.rows[self.round % 2, :, :chunk.numel()]
             rows[self.rank].copy_(chunk)
-            with self.slots.lock:  # released after the row is written ...
+            with self._locked():  # released after the row is written ...
                 self.arrived[self.rank] = self.round
             self._wait_for_everyone()
-            with self.slots.lock:  # ... and taken before the others' rows are read
+            with self._locked():  # ... and taken before the others' rows are read
                 pass
             torch.sum(rows, dim=0, out=chunk)
+
+    @contextlib.contextmanager
+    def _locked(self):
+        """The shared lock, or :class:`PeerLost` once the launcher aborts or ``LOCK_TIMEOUT`` passes."""
+        lock, start = self.slots.lock, time.monotonic()
+        while not lock.acquire(timeout=min(LOCK_POLL, LOCK_TIMEOUT)):
+            if self.aborted[0]:
+                raise PeerLost(f"update exchange failed on worker {self.rank}: another worker stopped")
+            if time.monotonic() - start >= LOCK_TIMEOUT:
+                raise PeerLost(f"update exchange failed on worker {self.rank}: the shared lock stayed taken for "
+                               f"{LOCK_TIMEOUT:g} s, so another worker died holding it; continue the run from its last "
+                               "checkpoint with resume=")
+        try:
+            yield
+        finally:
+            lock.release()
 
     def _wait_for_everyone(self) -> None:
         if self.arrived.min() >= self.round:

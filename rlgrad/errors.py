@@ -7,7 +7,7 @@
   or gradient became NaN / infinite), :class:`WorkerFailed` (a worker of a parallel run raised or
   died), :class:`PeerLost` (a collective failed because another worker stopped: a consequence,
   never reported as the cause). An ``OSError`` during a run (a full disk) is reported the same way.
-- :class:`RunInterrupted` (exit 130 / 143): SIGINT or SIGTERM; the run saved a checkpoint.
+- :class:`RunInterrupted` (exit 130 / 143 / 140): SIGINT, SIGTERM or SIGUSR2; the run saved a checkpoint.
 """
 
 from __future__ import annotations
@@ -18,7 +18,12 @@ import sys
 
 EXIT_FAILED = 1
 EXIT_USER_ERROR = 2
-SIGNAL_EXIT_CODES = {signal.SIGINT: 130, signal.SIGTERM: 143}
+# The signals that stop a run after its current update, with a checkpoint, and their exit codes
+# (128 + the signal's number). SIGUSR2 is what a submitit SLURM job gets 90 s before its time limit
+# (and when preempted): caught, it ends the run as interrupted instead of submitit's handler
+# failing it or requeueing it to start over.
+STOP_SIGNALS = tuple(s for s in (signal.SIGINT, signal.SIGTERM, getattr(signal, "SIGUSR2", None)) if s is not None)
+SIGNAL_EXIT_CODES = {signum: 128 + int(signum) for signum in STOP_SIGNALS}
 
 
 class UserError(Exception):
@@ -54,7 +59,7 @@ class PeerLost(TrainingFailed):
 
 
 class RunInterrupted(BaseException):
-    """SIGINT / SIGTERM: the run saved a checkpoint and its summary.
+    """SIGINT / SIGTERM / SIGUSR2: the run saved a checkpoint and its summary.
 
     A BaseException so that Hydra's launchers do not swallow it and go on with the next job.
     """

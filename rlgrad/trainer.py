@@ -32,7 +32,7 @@ from rlgrad.build import (
 from rlgrad.checkpoint import CheckpointRotation, continue_command
 from rlgrad.checkpoint import load as load_checkpoint
 from rlgrad.config import TrainConfig, resolve_stop_return, to_container
-from rlgrad.errors import CheckpointError, RunInterrupted, TrainingFailed
+from rlgrad.errors import STOP_SIGNALS, CheckpointError, RunInterrupted, TrainingFailed
 from rlgrad.learner import Learner
 from rlgrad.progress import Progress
 from rlgrad.rundir import RunLog
@@ -82,8 +82,9 @@ class Schedule:
 
 
 class SignalWatch:
-    """While inside: SIGINT / SIGTERM are recorded (the loop stops after the current update); a
-    second SIGINT raises KeyboardInterrupt at once. Outside the main thread it does nothing."""
+    """While inside: SIGINT / SIGTERM / SIGUSR2 (``STOP_SIGNALS``) are recorded (the loop stops after
+    the current update); a second SIGINT raises KeyboardInterrupt at once. Outside the main thread
+    it does nothing."""
 
     def __init__(self):
         self.received: int | None = None
@@ -97,7 +98,7 @@ class SignalWatch:
 
     def __enter__(self) -> SignalWatch:
         try:
-            for signum in (signal.SIGINT, signal.SIGTERM):
+            for signum in STOP_SIGNALS:
                 self.previous[signum] = signal.signal(signum, self._handler)
         except ValueError:  # not the main thread (some launchers): keep the default handlers
             pass

@@ -150,9 +150,9 @@ def test_signal_saves_and_resume_continues_exactly(tmp_path, signum, code, capsy
     stopped_at = summary["env_steps"]
     payload = checkpoint.load(run_dir / "checkpoints" / "last.pt")
     assert payload["counters"]["env_steps"] == stopped_at
-    # Where the run is, and the exact command that continues it.
+    # Where the run is, and the exact command that continues it (its envs were saved: nothing more).
     assert f"at step {stopped_at:,}; checkpoint and summary saved in {run_dir}" in err
-    assert f"continue with: rlgrad train resume={run_dir}" in err
+    assert printed_command(err) == ["train", f"resume={run_dir}"]
 
     # Finish the run 2,000 steps later, and compare with the same run never interrupted.
     target = stopped_at + 2000
@@ -165,17 +165,17 @@ def test_signal_saves_and_resume_continues_exactly(tmp_path, signum, code, capsy
     assert summary_of(run_dir)["status"] == "completed"
 
 
-def sigterm_at_update(monkeypatch, n: int) -> None:
-    """This process sends itself SIGTERM during its ``n``-th update, as SLURM or ``kill`` would."""
+def signal_at_update(monkeypatch, n: int, signum: int = signal.SIGTERM) -> None:
+    """This process gets ``signum`` during its ``n``-th update, as from SLURM or ``kill``."""
     update, calls = Learner.update, {"n": 0}
 
-    def update_then_sigterm(self, *args, **kwargs):
+    def update_then_signal(self, *args, **kwargs):
         calls["n"] += 1
         if calls["n"] == n:
-            os.kill(os.getpid(), signal.SIGTERM)
+            os.kill(os.getpid(), signum)
         return update(self, *args, **kwargs)
 
-    monkeypatch.setattr(Learner, "update", update_then_sigterm)
+    monkeypatch.setattr(Learner, "update", update_then_signal)
 
 
 def printed_command(stderr: str) -> list[str]:
@@ -195,7 +195,7 @@ ENVPOOL_RUN = ("env=acrobot", "experiment=smoke", "progress=none", "total_steps=
 def test_the_command_printed_after_sigterm_of_an_envpool_run_works_as_printed(tmp_path, capsys, monkeypatch):
     pytest.importorskip("envpool")
     run_dir = tmp_path / "run"
-    sigterm_at_update(monkeypatch, 3)
+    signal_at_update(monkeypatch, 3)
     stopped = run_main(capsys, "train", *ENVPOOL_RUN, f"hydra.run.dir={run_dir}")
     monkeypatch.undo()
     assert stopped.returncode == 143, stopped.stderr
@@ -213,16 +213,22 @@ def test_the_command_printed_after_sigterm_of_an_envpool_run_works_as_printed(tm
     assert summary["status"] == "completed" and summary["env_steps"] >= 400 and summary["continue_with"] is None
 
 
+@pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGUSR2], ids=["SIGTERM", "SIGUSR2"])
 def test_an_interrupted_sweep_job_says_how_to_continue_and_its_summary_holds_the_command(tmp_path, capsys,
-                                                                                        monkeypatch):
-    """What a SLURM job preempted by SIGTERM leaves: the command in its log and in summary.json,
-    which the README's requeue loop runs."""
+                                                                                        monkeypatch, signum):
+    """What a SLURM job leaves when SLURM stops it (SIGTERM) or submitit warns of its time limit
+    (SIGUSR2): the command in its log and in summary.json, which the README's requeue loop runs."""
     pytest.importorskip("envpool")
     sweep = tmp_path / "sweep"
-    sigterm_at_update(monkeypatch, 3)
-    stopped = run_main(capsys, "train", "-m", *ENVPOOL_RUN, f"hydra.sweep.dir={sweep}")
-    monkeypatch.undo()
-    assert stopped.returncode == 143, stopped.stderr
+    signal_at_update(monkeypatch, 3, signum)
+    previous = signal.signal(signum, lambda *_: None)  # a signal the run did not catch must not end pytest
+    try:
+        stopped = run_main(capsys, "train", "-m", *ENVPOOL_RUN, f"hydra.sweep.dir={sweep}")
+    finally:
+        signal.signal(signum, previous)
+        monkeypatch.undo()
+    assert stopped.returncode == 128 + signum, stopped.stderr
+    assert f"interrupted by {signal.Signals(signum).name}" in stopped.stderr
     run_dir = sweep / "0"
     assert printed_command(stopped.stderr) == ["train", f"resume={run_dir}", "resume_new_episodes=true"]
     summary = summary_of(run_dir)
@@ -232,17 +238,6 @@ def test_an_interrupted_sweep_job_says_how_to_continue_and_its_summary_holds_the
     resumed = run_main(capsys, *command[1:])
     assert resumed.returncode == 0, resumed.stderr
     assert summary_of(run_dir)["status"] == "completed"
-
-
-def test_an_exact_run_prints_the_plain_command(tmp_path, capsys, monkeypatch):
-    run_dir = tmp_path / "run"
-    sigterm_at_update(monkeypatch, 3)
-    stopped = run_main(capsys, "train", "experiment=smoke", "progress=none", "env.vectorization=sync",
-                       f"hydra.run.dir={run_dir}")
-    monkeypatch.undo()
-    assert stopped.returncode == 143, stopped.stderr
-    assert printed_command(stopped.stderr) == ["train", f"resume={run_dir}"]
-    assert "#" not in next(line for line in stopped.stderr.splitlines() if "continue with: " in line)
 
 
 # Two sync workers (8 envs each), a constant learning rate (see LONG_RUN below) and evaluations.
@@ -263,6 +258,14 @@ def test_a_sync_run_of_two_workers_stopped_by_sigterm_resumes_exactly(tmp_path, 
     assert payload["env_state"] is not None and payload["rank_states"][0]["env_state"] is not None  # every rank's
     command = printed_command(err)
     assert command == ["train", f"resume={run_dir}"]
+    # A checkpoint without the other rank's state (as written before it was saved) is not exact: refused.
+    partial = tmp_path / "partial"
+    shutil.copytree(run_dir, partial)
+    checkpoint.save(partial / "checkpoints" / "last.pt", {k: v for k, v in payload.items() if k != "rank_states"})
+    refused = run_main(capsys, "train", f"resume={partial}")
+    backend = payload["config"]["env"]["vectorization"]
+    assert refused.returncode == 2 and f"(CartPole-v1, env.vectorization={backend}, of worker 1)" in refused.stderr
+    assert "add resume_new_episodes=true" in refused.stderr
 
     target = stopped_at + 1500  # an evaluation and a few rows past the stop
     resumed = run_main(capsys, *command, f"total_steps={target}")

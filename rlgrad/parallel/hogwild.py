@@ -37,7 +37,7 @@ from rlgrad.build import (
 )
 from rlgrad.config import TrainConfig
 from rlgrad.envs import env_spaces
-from rlgrad.errors import ConfigError, RunInterrupted, WorkerFailed
+from rlgrad.errors import STOP_SIGNALS, ConfigError, RunInterrupted, WorkerFailed
 from rlgrad.learner import Learner
 from rlgrad.parallel.workers import FAILURE_GRACE, READY, WorkerGroup, WorkerLink, other_threads, start_method
 from rlgrad.stats import UpdateStats
@@ -53,7 +53,7 @@ def _worker(rank: int, nprocs: int, link: WorkerLink, config: TrainConfig, polic
             global_steps, stop_event) -> None:
     """One Hogwild worker: its own envs, actions and gradients; the shared weights and optimizer state."""
     stopping: list[int] = []
-    for signum in (signal.SIGINT, signal.SIGTERM):
+    for signum in STOP_SIGNALS:
         signal.signal(signum, lambda s, _f: stopping.append(s))
     torch.set_num_threads(config.torch_threads)
     agent = build_agent(config, rank, torch.device("cpu"), policy=policy)

@@ -3,7 +3,7 @@
 Workers start by ``fork`` where that is safe (one-thread CPU workers on Linux: see
 :func:`start_method`; a forked worker drops the log and signal handlers it inherits) and by
 ``spawn`` otherwise. Each runs in its own process group, so a terminal's Ctrl-C reaches only the
-launching process, which forwards SIGINT/SIGTERM once to every worker (:func:`forwarding_signals`).
+launching process, which forwards SIGINT/SIGTERM/SIGUSR2 once to every worker (:func:`forwarding_signals`).
 Each worker has a pipe to the launcher: its target may send any picklable message on it, and the
 wrapper sends a :class:`FinalReport` at the end (done / interrupted / the exception, and the target's result).
 The launcher waits on the pipes and the process sentinels together. When a worker raises or dies
@@ -28,7 +28,16 @@ from multiprocessing.connection import wait as wait_for
 
 import torch.multiprocessing as mp
 
-from rlgrad.errors import ConfigError, PeerLost, RunInterrupted, TrainingFailed, UserError, WorkerFailed
+from rlgrad.errors import (
+    SIGNAL_EXIT_CODES,
+    STOP_SIGNALS,
+    ConfigError,
+    PeerLost,
+    RunInterrupted,
+    TrainingFailed,
+    UserError,
+    WorkerFailed,
+)
 from rlgrad.parallel.world import shutdown
 
 log = logging.getLogger("rlgrad")
@@ -205,7 +214,7 @@ class WorkerGroup:
         """The signal that interrupted the workers (forwarded here, or the one they report)."""
         if self.signals:
             return self.signals[0]
-        codes = {130: signal.SIGINT, 143: signal.SIGTERM}
+        codes = {code: signum for signum, code in SIGNAL_EXIT_CODES.items()}
         for report in self.reports.values():
             if report.kind == "interrupted" and report.detail in codes:
                 return codes[report.detail]
@@ -254,8 +263,8 @@ class WorkerGroup:
 
 @contextlib.contextmanager
 def forwarding_signals(group: WorkerGroup):
-    """While inside: SIGINT / SIGTERM to this process go to every worker (they are in their own
-    process groups, so a terminal's Ctrl-C reaches them only this way, exactly once)."""
+    """While inside: SIGINT / SIGTERM / SIGUSR2 to this process go to every worker (they are in their
+    own process groups, so a terminal's Ctrl-C reaches them only this way, exactly once)."""
     previous = {}
 
     def handler(signum, _frame):
@@ -263,7 +272,7 @@ def forwarding_signals(group: WorkerGroup):
         group.signal(signum)
 
     with contextlib.suppress(ValueError):  # not the main thread: nothing to forward
-        for signum in (signal.SIGINT, signal.SIGTERM):
+        for signum in STOP_SIGNALS:
             previous[signum] = signal.signal(signum, handler)
     try:
         yield group
@@ -317,8 +326,8 @@ def _forget_the_parents_state() -> None:
         if isinstance(logger, logging.Logger):
             for handler in list(logger.handlers):
                 logger.removeHandler(handler)  # not closed: the launcher's copy is still in use
-    signal.signal(signal.SIGINT, signal.default_int_handler)
-    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    for signum in STOP_SIGNALS:
+        signal.signal(signum, signal.default_int_handler if signum == signal.SIGINT else signal.SIG_DFL)
 
 
 def _worker_main(target, rank: int, nprocs: int, conn, parent_pid: int, args: tuple, forked: bool = False) -> None:

@@ -2,8 +2,11 @@
 # rlgrad's SLURM preset over the submitit launcher: one array job, one task per run.
 #   rlgrad train -m hydra/launcher=slurm hydra.launcher.partition=cpu algo=a2c,nstep seed=0,1,2
 # Every key of hydra/launcher=submitit_slurm works here (hydra.launcher.account=..., qos, gres).
-# Preempted or timed-out runs: SLURM sends SIGTERM, rlgrad saves checkpoints/last.pt and a summary
-# with status "interrupted"; continue each with `rlgrad train resume=RUN_DIR` (README: SLURM).
+# Preempted or timed-out runs: SLURM sends SIGTERM (a submitit job gets SIGUSR2 90 s before its time
+# limit first); rlgrad saves checkpoints/last.pt and a summary with status "interrupted" whose
+# continue_with (also in the job's log) is the command that continues the run: `rlgrad train
+# resume=RUN_DIR`, plus resume_new_episodes=true where the envs could not be saved (envpool).
+# README: SLURM.
 defaults:
   - submitit_slurm
   - _self_

@@ -71,6 +71,7 @@ class RunInterrupted(BaseException):
         self.run_dir = run_dir  # where the checkpoint is: what resume= takes
         self.step = step
         self.exit_code = SIGNAL_EXIT_CODES.get(signum, EXIT_FAILED)
+        self.reported = False  # the lines saying where the run is and how to continue it were printed
 
 
 def exit_code(exc: BaseException) -> int:

@@ -84,7 +84,7 @@ def train_command(args: list[str], debug: bool) -> None:
 def report_interrupted(exc: RunInterrupted) -> None:
     """Where an interrupted run is and the command that continues it, as its checkpoint allows:
     with ``resume_new_episodes=true`` where the envs could not be saved, and why. Said once."""
-    if getattr(exc, "reported", False):
+    if exc.reported:
         return
     exc.reported = True
     if exc.run_dir is None:

@@ -4,9 +4,11 @@ Importing rlgrad registers its built-in envs with gymnasium, so ``gym.make("rlgr
 works in any script that imported rlgrad.
 """
 
+from typing import Any
+
 __version__ = "0.1.0"
 
-BUILTIN_ENVS = {
+BUILTIN_ENVS: dict[str, dict[str, Any]] = {
     # The static board's best return: 6 steps at -1, then +10.
     "rlgrad/Gridworld-v0": {"entry_point": "rlgrad.envs.gridworld:GridworldEnv", "max_episode_steps": 50,
                             "reward_threshold": 4.0},

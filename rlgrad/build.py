@@ -20,7 +20,7 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-from rlgrad.algos import make_algorithm
+from rlgrad.algos import Algorithm, make_algorithm
 from rlgrad.config import AlgoConfig, ModelConfig, TrainConfig
 from rlgrad.envs import make_vec_env
 from rlgrad.errors import ConfigError
@@ -122,7 +122,7 @@ class Agent:
     envs: gym.vector.VectorEnv
     policy: PolicyNetwork
     collector: Collector
-    algorithm: object  # rlgrad.algos: collect() and losses(batch)
+    algorithm: Algorithm  # rlgrad.algos: collect() and losses(batch)
 
     def close(self) -> None:
         self.envs.close()

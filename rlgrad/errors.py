@@ -18,7 +18,7 @@ import sys
 
 EXIT_FAILED = 1
 EXIT_USER_ERROR = 2
-SIGNAL_EXIT_CODES = {signal.SIGINT: 130, signal.SIGTERM: 143}
+SIGNAL_EXIT_CODES: dict[int, int] = {signal.SIGINT: 130, signal.SIGTERM: 143}
 
 
 class UserError(Exception):

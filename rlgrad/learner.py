@@ -80,6 +80,7 @@ class Learner:
         check_finite(values, f"at step {at_step}" + (f" in worker {self.rank}" if self.rank else ""))
         self.optimizer.step()
         if packed:
+            assert summed is not None  # the world sums what it is given
             with self.stats_lock:  # the update learned with the statistics it acted with: now add its data
                 for name, part in zip(names, torch.split(summed, [p.numel() for p in packed]), strict=True):
                     getattr(self.policy, name).add(part)

@@ -60,6 +60,10 @@ class RunningNorm(nn.Module):
     any data both are the identity.
     """
 
+    count: Tensor  # buffers, registered in __init__
+    mean: Tensor
+    var: Tensor
+
     def __init__(self, shape: tuple[int, ...] | int, clip: float):
         super().__init__()
         shape = (shape,) if isinstance(shape, int) else tuple(shape)

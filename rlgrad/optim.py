@@ -19,13 +19,24 @@ tensors) steps them with torch's functional foreach kernels instead.
 
 from __future__ import annotations
 
+from typing import TypedDict
+
 import torch
 from torch import Tensor
 from torch.optim import adam, rmsprop
 
+
+class Hyperparameters(TypedDict, total=False):
+    """An optimizer's hyperparameters besides ``lr``: RMSprop's ``alpha``, Adam's ``betas``, and ``eps``."""
+
+    alpha: float
+    betas: tuple[float, float]
+    eps: float
+
+
 # Stable-Baselines3's A2C RMSprop (alpha 0.99, eps 1e-5); torch's Adam defaults.
-RMSPROP = {"alpha": 0.99, "eps": 1e-5}
-ADAM = {"betas": (0.9, 0.999), "eps": 1e-8}
+RMSPROP: Hyperparameters = {"alpha": 0.99, "eps": 1e-5}
+ADAM: Hyperparameters = {"betas": (0.9, 0.999), "eps": 1e-8}
 BUFFERS = {"adam": ("exp_avg", "exp_avg_sq"), "rmsprop": ("square_avg",)}
 
 
@@ -47,7 +58,7 @@ class Optimizer:
         self.params = list(params)
         self.kind = kind
         self.lr = float(lr)
-        self.hyper = dict(ADAM if kind == "adam" else RMSPROP)
+        self.hyper = (ADAM if kind == "adam" else RMSPROP).copy()
         first = self.params[0]
         total = sum(p.numel() for p in self.params)
         self.grad = torch.zeros(total, dtype=first.dtype, device=first.device)

@@ -14,6 +14,7 @@ The interface follows Stable-Baselines3: ``forward(obs) -> (distribution, value)
 from __future__ import annotations
 
 import math
+from typing import cast
 
 import gymnasium as gym
 import torch
@@ -71,7 +72,7 @@ class PolicyNetwork(nn.Module):
         self.trunk = mlp(obs_dim, list(cfg.hidden), cfg.activation)
         features = cfg.hidden[-1]
         self.actor = make_action_head(action_space, features, cfg.log_std_init, sde=cfg.sde)
-        self.critic_trunk = None
+        self.critic_trunk: nn.Sequential | None = None
         if self.has_critic:
             if not self.shared:  # the critic's own copy of the trunk's shape
                 self.critic_trunk = mlp(obs_dim, list(cfg.hidden), cfg.activation)
@@ -87,18 +88,20 @@ class PolicyNetwork(nn.Module):
             if isinstance(module, nn.Linear):
                 nn.init.orthogonal_(module.weight, gain=math.sqrt(2))
                 nn.init.zeros_(module.bias)
-        head = self.actor.logits if isinstance(self.actor, CategoricalHead) else self.actor.mean
+        # make_action_head returns a CategoricalHead or a Gaussian head, whose mean is an nn.Linear
+        head = self.actor.logits if isinstance(self.actor, CategoricalHead) else cast(nn.Linear, self.actor.mean)
         nn.init.orthogonal_(head.weight, gain=0.01)
         if self.has_critic:
-            nn.init.orthogonal_(self.critic[-1].weight, gain=1.0)
+            nn.init.orthogonal_(cast(nn.Linear, self.critic[-1]).weight, gain=1.0)
 
     def _observe(self, obs: Tensor) -> Tensor:
         return obs if self.obs_norm is None else self.obs_norm.normalize(obs)
 
-    def _value(self, obs: Tensor, actor_features: Tensor) -> Tensor:
+    def _value(self, obs: Tensor, actor_features: Tensor | None) -> Tensor:
         if self.critic_trunk is not None:
             features = run_mlp(self.critic_trunk, obs)
         else:
+            assert actor_features is not None  # given whenever the critic shares the trunk
             features = actor_features.detach() if self.detach_critic else actor_features
         value = run_mlp(self.critic, features).squeeze(-1)
         return torch.tanh(value) if self.squash_value else value

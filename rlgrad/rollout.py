@@ -16,6 +16,7 @@ gradient pass re-evaluates the stored observations in one batch at update time.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import cast
 
 import gymnasium as gym
 import numpy as np
@@ -125,7 +126,7 @@ class Collector:
         """``n_steps`` vector steps into fresh ``[T, N]`` tensors (A2C / n-step)."""
         T, N = n_steps, self.num_envs
         obs = torch.empty((T + 1, N) + self.obs.shape[1:], dtype=torch.float32, device=self.device)
-        action_shape = (T, N) if self.discrete else (T, N) + self.envs.single_action_space.shape
+        action_shape = (T, N) if self.discrete else (T, N) + cast(gym.spaces.Box, self.envs.single_action_space).shape
         actions = torch.empty(action_shape, dtype=torch.long if self.discrete else torch.float32, device=self.device)
         rewards = np.empty((T, N), dtype=np.float32)
         terminated = np.empty((T, N), dtype=bool)

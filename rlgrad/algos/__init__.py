@@ -6,13 +6,32 @@ the trainer owns the rest (optimizer step, logging, evaluation, checkpoints).
 
 from __future__ import annotations
 
+from typing import Any, Protocol
+
+import torch
+
 from rlgrad.algos.actor_critic import ActorCritic
 from rlgrad.algos.reinforce import Reinforce
 from rlgrad.config import ActorCriticConfig, ReinforceConfig
 from rlgrad.errors import ConfigError
 
 
-def make_algorithm(cfg, policy, collector):
+class Algorithm(Protocol):
+    """What a learner drives: ``collect() -> batch``, the batch's ``losses`` and its normalization
+    ``statistics``, and the state a checkpoint keeps."""
+
+    def collect(self) -> Any: ...
+
+    def losses(self, batch: Any) -> dict[str, torch.Tensor]: ...
+
+    def statistics(self, batch: Any) -> dict[str, torch.Tensor]: ...
+
+    def state_dict(self) -> dict: ...
+
+    def load_state_dict(self, state: dict | None, env_restored: bool) -> None: ...  # None: a checkpoint without it
+
+
+def make_algorithm(cfg, policy, collector) -> Algorithm:
     if isinstance(cfg, ReinforceConfig):
         if policy.has_critic:
             raise ConfigError("algo=reinforce trains a policy-only network: use model=mlp (or model.critic=false)")

@@ -47,7 +47,7 @@ class ActorCritic:
     def state_dict(self) -> dict:
         return {"return_carry": None if self.return_carry is None else self.return_carry.clone()}
 
-    def load_state_dict(self, state: dict, env_restored: bool) -> None:
+    def load_state_dict(self, state: dict | None, env_restored: bool) -> None:
         """The carried returns belong to the episodes in progress: kept only if those go on."""
         carry = (state or {}).get("return_carry")
         if env_restored and carry is not None:

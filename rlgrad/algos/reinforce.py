@@ -31,7 +31,7 @@ class Reinforce:
     def state_dict(self) -> dict:
         return {}
 
-    def load_state_dict(self, state: dict, env_restored: bool) -> None:
+    def load_state_dict(self, state: dict | None, env_restored: bool) -> None:
         """Nothing carries over between REINFORCE's updates: each holds whole episodes."""
 
     def losses(self, batch: EpisodeBatch) -> dict[str, torch.Tensor]:

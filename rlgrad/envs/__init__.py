@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import cast
+
 import gymnasium as gym
 import numpy as np
 import torch
@@ -136,8 +138,9 @@ class EnvActions:
 
     def __init__(self, action_space: gym.Space):
         self.discrete = isinstance(action_space, gym.spaces.Discrete)
-        self.low = None if self.discrete else torch.as_tensor(action_space.low, dtype=torch.float32)
-        self.high = None if self.discrete else torch.as_tensor(action_space.high, dtype=torch.float32)
+        box = cast(gym.spaces.Box, action_space)  # when not Discrete: the policies take no other action space
+        self.low = None if self.discrete else torch.as_tensor(box.low, dtype=torch.float32)
+        self.high = None if self.discrete else torch.as_tensor(box.high, dtype=torch.float32)
 
     def __call__(self, actions: torch.Tensor) -> np.ndarray:
         actions = actions.cpu()

@@ -28,6 +28,7 @@ import functools
 import importlib.util
 import inspect
 import warnings
+from typing import TYPE_CHECKING, Any
 
 import gymnasium as gym
 import numpy as np
@@ -36,6 +37,9 @@ from gymnasium.vector.utils import batch_space
 
 from rlgrad.config import EnvConfig
 from rlgrad.errors import ConfigError
+
+if TYPE_CHECKING:
+    from envpool.python.protocol import GymnasiumEnvPool
 
 NOT_INSTALLED = "env.vectorization=envpool needs envpool: pip install 'rlgrad[fast]'"
 # envpool options the adapter sets itself (env.num_envs, the seeds, env.max_episode_steps).
@@ -101,7 +105,8 @@ def pool_options(cfg: EnvConfig) -> tuple[str, dict, dict]:
     import envpool
 
     known = set(envpool.make_spec(cfg.id).config._fields) - _MANAGED_OPTIONS
-    options, gym_kwargs = dict(_DEFAULT_OPTIONS), {}
+    options: dict[str, Any] = dict(_DEFAULT_OPTIONS)
+    gym_kwargs: dict[str, Any] = {}
     for key, value in cfg.kwargs.items():
         (options if key in known else gym_kwargs)[key] = value
     task_id = _variant(cfg.id, gym_kwargs, ids)
@@ -124,6 +129,8 @@ def _variant(env_id: str, gym_kwargs: dict, ids: frozenset[str]) -> str | None:
     spec = gym.spec(env_id)
     if not gym_kwargs:
         return env_id
+    if not isinstance(spec.entry_point, str):  # a callable: it cannot be loaded by name, no variant is known
+        return None
     try:
         params = inspect.signature(gym.envs.registration.load_env_creator(spec.entry_point)).parameters
     except Exception:  # an entry point that cannot be loaded or inspected: no variant is known
@@ -191,7 +198,7 @@ class EnvPoolVectorEnv(gym.vector.VectorEnv):
         self.observation_space = batch_space(observation_space, num_envs)
         self.action_space = batch_space(action_space, num_envs)
         self.action_dtype = action_dtype
-        self._pool = None  # made by the first reset, with its seed
+        self._pool: GymnasiumEnvPool | None = None  # made by the first reset, with its seed
         self._ended = np.zeros(num_envs, dtype=bool)  # episode ended at the last step: this step resets it
         self._cut = np.zeros(num_envs, dtype=bool)  # ended by the adapter's time limit: the adapter resets it
         self._elapsed = np.zeros(num_envs, dtype=np.int64)
@@ -214,6 +221,7 @@ class EnvPoolVectorEnv(gym.vector.VectorEnv):
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         if seed is not None or self._pool is None:
             self._make_pool(seed)
+        assert self._pool is not None  # _make_pool made it
         obs, _ = self._pool.reset()
         self._ended[:] = False
         self._cut[:] = False

@@ -12,10 +12,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import cast
 
 import gymnasium as gym
 import torch
-from omegaconf import OmegaConf
+from omegaconf import DictConfig, OmegaConf
 
 from rlgrad import checkpoint as ckpt
 from rlgrad.build import build_policy
@@ -82,7 +83,7 @@ def run_config(run_dir: Path, payload: dict) -> TrainConfig:
     path = Path(run_dir) / RUN_CONFIG
     try:
         if path.is_file():
-            return load_config(OmegaConf.load(path))
+            return load_config(cast(DictConfig, OmegaConf.load(path)))  # a run's config.yaml is a mapping
         return load_config(payload["config"])
     except ConfigError as exc:
         source = path if path.is_file() else "the checkpoint"

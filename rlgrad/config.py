@@ -19,7 +19,7 @@ import re
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 from omegaconf import MISSING, DictConfig, OmegaConf
 from omegaconf.errors import ConfigKeyError, OmegaConfBaseException, ValidationError
@@ -324,7 +324,7 @@ def load_config(cfg: DictConfig | Mapping | None = None) -> TrainConfig:
     if not _is_complete(node):
         base = compose_config(*_choices_of(node))
         OmegaConf.set_struct(base, False)
-        node = OmegaConf.merge(base, node)
+        node = cast(DictConfig, OmegaConf.merge(base, node))  # a DictConfig merged into: a DictConfig
     return validate(node)
 
 
@@ -334,7 +334,7 @@ def validate(cfg: DictConfig) -> TrainConfig:
     OmegaConf.set_struct(raw, False)
     raw.pop("hydra", None)
     try:  # plain containers: merged into the schemas, an unknown key (even one added with +) fails
-        raw = OmegaConf.create(OmegaConf.to_container(raw, resolve=True))
+        raw = cast(DictConfig, OmegaConf.create(OmegaConf.to_container(raw, resolve=True)))  # of a dict: a DictConfig
     except OmegaConfBaseException as exc:
         raise ConfigError(f"bad config: {_one_line(exc)}") from None
     algo_node = raw.pop("algo", None) or {}
@@ -344,7 +344,7 @@ def validate(cfg: DictConfig) -> TrainConfig:
     merged = _merge(TrainConfig, raw, "")
     merged.algo = _merge(ALGO_SCHEMAS[algo_name], algo_node, "algo.")
     try:
-        config: TrainConfig = OmegaConf.to_object(merged)
+        config = cast(TrainConfig, OmegaConf.to_object(merged))  # of a structured config: its dataclass
     except OmegaConfBaseException as exc:
         raise ConfigError(f"bad config: {_one_line(exc)}") from None
     _apply_da2c_aliases(config)
@@ -363,6 +363,7 @@ def env_wrappers(env: EnvConfig) -> list[tuple[type, dict]]:
 
     known = [name for name in gymnasium.wrappers.__all__ if name[0].isupper()]
     out = []
+    kwargs: dict[str, Any]
     for entry in env.wrappers:
         if isinstance(entry, str):
             name, kwargs = entry, {}

@@ -10,6 +10,7 @@ resume is exact, or it says it is not.
 from __future__ import annotations
 
 from pathlib import Path
+from typing import cast
 
 from omegaconf import DictConfig, OmegaConf
 
@@ -55,7 +56,7 @@ def prepare_resume(cfg: DictConfig, task_overrides: list[str]) -> tuple[TrainCon
         )
     payload = checkpoint.load(run_dir / "checkpoints" / "last.pt")
     try:  # both as the run used them: validated, derived values resolved
-        saved = to_container(resolve_run_config(load_config(OmegaConf.load(run_dir / RUN_CONFIG))))
+        saved = to_container(resolve_run_config(load_config(cast(DictConfig, OmegaConf.load(run_dir / RUN_CONFIG)))))
     except ConfigError as exc:
         raise ConfigError(f"resume={cfg.resume}: the run's {RUN_CONFIG} is not valid: {exc}") from None
     for section in ("env", "model", "algo"):

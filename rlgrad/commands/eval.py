@@ -18,6 +18,7 @@ import os
 import time
 from datetime import datetime
 from pathlib import Path
+from typing import cast
 
 import numpy as np
 import torch
@@ -147,8 +148,9 @@ def record_video(trained, deterministic: bool, seed: int, stamp: str) -> Path:
         if frame is None:
             raise UserError(f"env '{config.env.id}' returned no rgb_array frame: run without video=true")
         writer_args = {"fps": fps, "macro_block_size": 1} if suffix == ".mp4" else {"duration": 1000 / fps, "loop": 0}
-        with imageio.get_writer(partial, **writer_args) as writer:
-            writer.append_data(_even(frame))
+        writer = imageio.get_writer(partial, **writer_args)
+        with writer:  # not `as`: imageio's stub types __enter__'s result as a base class without append_data
+            writer.append_data(_even(cast(np.ndarray, frame)))  # render_mode="rgb_array": one array
             done = False
             with torch.inference_mode():
                 exploration = None if deterministic else policy.exploration_noise(1)  # gSDE: held for the episode
@@ -158,7 +160,7 @@ def record_video(trained, deterministic: bool, seed: int, stamp: str) -> Path:
                     obs, reward, terminated, truncated, _ = env.step(int(action) if to_env.discrete else action)
                     episode_return += float(reward)
                     done = terminated or truncated
-                    writer.append_data(_even(env.render()))
+                    writer.append_data(_even(cast(np.ndarray, env.render())))
     except BaseException:
         partial.unlink(missing_ok=True)
         raise

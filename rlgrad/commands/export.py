@@ -21,6 +21,7 @@ import json
 import logging
 import warnings
 from pathlib import Path
+from typing import TYPE_CHECKING, cast
 
 import gymnasium as gym
 import numpy as np
@@ -54,6 +55,10 @@ class ObservationNormalization(nn.Module):
     """The policy's frozen ``model.normalize_obs`` statistics as constants (identity without them):
     an exported policy takes raw observations, as the env gives them."""
 
+    if TYPE_CHECKING:  # buffers, registered in __init__ (TorchScript cannot read postponed class annotations)
+        mean: Tensor
+        inv_std: Tensor
+
     def __init__(self, policy):
         super().__init__()
         norm = policy.obs_norm
@@ -85,6 +90,10 @@ class DiscretePolicy(nn.Module):
 class ContinuousPolicy(nn.Module):
     """obs -> (Gaussian mean clipped to the action bounds,)."""
 
+    if TYPE_CHECKING:  # buffers, registered in __init__ (TorchScript cannot read postponed class annotations)
+        low: Tensor
+        high: Tensor
+
     def __init__(self, normalize: nn.Module, trunk: nn.Module, mean: nn.Linear, low: np.ndarray, high: np.ndarray):
         super().__init__()
         self.normalize = normalize
@@ -101,10 +110,12 @@ def exportable(policy, action_space: gym.Space) -> nn.Module:
     """The inference part of a :class:`~rlgrad.policies.PolicyNetwork` (no critic, observation
     normalization folded in), as an nn.Module."""
     normalize = ObservationNormalization(policy)
+    module: nn.Module
     if isinstance(policy.actor, CategoricalHead):
         module = DiscretePolicy(normalize, policy.trunk, policy.actor.logits)
     else:
-        module = ContinuousPolicy(normalize, policy.trunk, policy.actor.mean, action_space.low, action_space.high)
+        box = cast(gym.spaces.Box, action_space)  # a Gaussian head's
+        module = ContinuousPolicy(normalize, policy.trunk, policy.actor.mean, box.low, box.high)
     # An inference module: its outputs carry no autograd graph (no grad_fn) for users to drop.
     return module.eval().requires_grad_(False)
 
@@ -115,12 +126,13 @@ def reference_outputs(policy, action_space: gym.Space, obs: Tensor) -> tuple[Ten
         dist, _ = policy(obs)
         if isinstance(action_space, gym.spaces.Discrete):
             return dist.mode(), dist.probs
-        low = torch.as_tensor(action_space.low, dtype=torch.float32)
-        high = torch.as_tensor(action_space.high, dtype=torch.float32)
+        box = cast(gym.spaces.Box, action_space)  # not Discrete: the policies take no other action space
+        low = torch.as_tensor(box.low, dtype=torch.float32)
+        high = torch.as_tensor(box.high, dtype=torch.float32)
         return (torch.clamp(dist.mode(), low, high),)
 
 
-def random_observations(space: gym.Space, batch: int, seed: int = 0) -> Tensor:
+def random_observations(space: gym.spaces.Box, batch: int, seed: int = 0) -> Tensor:
     """Observations to compare on: uniform inside finite bounds, standard normal where unbounded."""
     rng = np.random.default_rng(seed)
     low = np.broadcast_to(np.asarray(space.low, dtype=np.float64), space.shape)
@@ -189,8 +201,8 @@ def max_difference(expected: tuple[Tensor, ...], actual: tuple[np.ndarray, ...])
     if len(expected) != len(actual):
         return float("inf")
     worst = 0.0
-    for e, a in zip(expected, actual, strict=True):
-        e = e.numpy()
+    for t, a in zip(expected, actual, strict=True):
+        e = t.numpy()
         if e.shape != a.shape:
             return float("inf")
         worst = max(worst, float(np.max(np.abs(e.astype(np.float64) - a.astype(np.float64)))) if e.size else 0.0)
@@ -233,7 +245,8 @@ def export_run(target: str | Path, format: str = "torchscript", checkpoint: str 
         "checkpoint_env_steps": trained.env_steps,
         "algo": trained.config.algo.name,
     }
-    obs = random_observations(trained.observation_space, CHECK_BATCH)
+    observation_space = cast(gym.spaces.Box, trained.observation_space)  # the policy's: a flat Box
+    obs = random_observations(observation_space, CHECK_BATCH)
     if format == "torchscript":
         export_torchscript(module, path, metadata)
     else:
@@ -245,6 +258,6 @@ def export_run(target: str | Path, format: str = "torchscript", checkpoint: str 
         raise UserError(f"the exported policy {path} differs from the checkpoint by {difference:.3g} "
                         f"(> {ATOL}) on random observations: please report this")
     print(f"exported {trained.checkpoint_path} ({trained.config.env.id}) as {format}: {path}")
-    print(f"inputs: obs float32 [batch, {trained.observation_space.shape[0]}]; outputs: {', '.join(metadata['outputs'])}; "
+    print(f"inputs: obs float32 [batch, {observation_space.shape[0]}]; outputs: {', '.join(metadata['outputs'])}; "
           f"checked on {CHECK_BATCH} random observations (max difference {difference:.2g})")
     return path

@@ -39,8 +39,10 @@ import math
 import os
 import re
 import textwrap
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import cast
 
 import numpy as np
 
@@ -420,7 +422,7 @@ def _natural_key(path: Path) -> list:
     return [int(part) if part.isdigit() else part for part in re.split(r"(\d+)", str(path))]
 
 
-def find_run_dirs(paths: list[str | Path]) -> list[Path]:
+def find_run_dirs(paths: Sequence[str | Path]) -> list[Path]:
     """Run directories in or under ``paths`` (a run directory contains ``.hydra/config.yaml``).
 
     A trial directory (it holds ``trial.json`` beside Hydra's ``.hydra/``) is not a run: its
@@ -697,7 +699,7 @@ def group_row(group: Group, comparison: dict | None = None, baseline: str = "") 
         "interrupted": group.count("interrupted"),
         "unfinished": len(group.runs) - len(finished) - group.count("failed") - group.count("interrupted"),
         "seeds": " ".join(str(s) for s in seeds),
-        **group_stats([r.summary for r in finished]),
+        **group_stats(cast("list[dict]", [r.summary for r in finished])),  # finished: its status came from its summary
         **{k: comparison.get(k, math.nan) for k in COMPARISON_COLUMNS},
         "baseline": comparison.get("baseline", baseline),
         "comparison": comparison or None,  # for the sentences; report.csv has its numbers
@@ -882,7 +884,7 @@ def plot_learning_curves(groups: list[Group], path: Path, kind: str = "eval") ->
     from matplotlib.figure import Figure
 
     panels = [(env, members) for env, members in sections(groups)
-              if any(r.curve(kind) is not None and r.curve(kind)[0].size for g in members for r in g.finished)]
+              if any((curve := r.curve(kind)) is not None and curve[0].size for g in members for r in g.finished)]
     if not panels:
         return False
     rows, columns = panel_layout(len(panels))
@@ -906,7 +908,7 @@ def plot_learning_curves(groups: list[Group], path: Path, kind: str = "eval") ->
 
 
 # ---- the command -------------------------------------------------------------------------------
-def build_report(paths: list[str | Path], baseline: str | None = None) -> tuple[list[Group], list[dict]]:
+def build_report(paths: Sequence[str | Path], baseline: str | None = None) -> tuple[list[Group], list[dict]]:
     """Find, load and group the runs under ``paths``; the groups and their table rows.
 
     With ``baseline`` (a group name, or a unique part of one) every other group of an env is

@@ -14,7 +14,9 @@ import os
 import re
 import shlex
 import sys
+from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from hydra.experimental.callback import Callback
@@ -87,7 +89,7 @@ def train_command(args: list[str], debug: bool) -> None:
             os.environ["HYDRA_FULL_ERROR"] = previous
 
 
-def _hydra_message(exc: BaseException, args: list[str] = ()) -> str:
+def _hydra_message(exc: BaseException, args: Sequence[str] = ()) -> str:
     """One line for Hydra's and OmegaConf's composition errors."""
     from hydra.errors import MissingConfigException, OverrideParseException
 
@@ -110,10 +112,10 @@ def _hydra_message(exc: BaseException, args: list[str] = ()) -> str:
         others = [a for a in args if "=" in a and not a.startswith(("-", "hydra.", "hydra/"))
                   and a.lstrip("+~").split("=", 1)[0] != key]
         return f"unknown config key '{key}': {suggest_key(key, value, others)}"
-    cause = exc.__cause__
-    if str(exc).startswith("Error merging override") and getattr(cause, "full_key", None):
-        first = str(cause).strip().splitlines()[0]
-        return f"wrong type for {cause.full_key}: {first}"
+    full_key = getattr(exc.__cause__, "full_key", None)  # OmegaConf's errors name the key
+    if str(exc).startswith("Error merging override") and full_key:
+        first = str(exc.__cause__).strip().splitlines()[0]
+        return f"wrong type for {full_key}: {first}"
     if isinstance(exc, OverrideParseException):
         return f"cannot parse override '{exc.override}': write key=value, for example algo.lr=3e-4"
     lines = [line.strip() for line in str(exc).splitlines() if line.strip()]
@@ -254,7 +256,7 @@ def run_trial(config, trial_dir: Path):
             summaries[seed] = rundir.read_summary(seed_dir) or {"status": "failed"}
             continue
         print_outcome(summaries[seed], seed_dir)
-    record = {"seeds": seeds, "statuses": [s["status"] for s in summaries.values()]}
+    record: dict[str, Any] = {"seeds": seeds, "statuses": [s["status"] for s in summaries.values()]}
     if config.optimized_metric is not None and not failures:
         values = [objective(s, config) for s in summaries.values()]
         value = AGGREGATES[config.trial_aggregate](values)

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import TextIO
 
 from rlgrad.atomic import atomic_write
 from rlgrad.errors import RunDirError
@@ -40,7 +41,7 @@ class RunLock:
 
     def __init__(self, run_dir: str | Path):
         self.path = Path(run_dir) / LOCK
-        self.file = None
+        self.file: TextIO | None = None
 
     def acquire(self) -> None:
         import fcntl

@@ -15,6 +15,7 @@ import time
 from collections import deque
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import torch
@@ -38,6 +39,9 @@ from rlgrad.rundir import RunLog
 from rlgrad.sinks import Sinks, build_sinks
 from rlgrad.stats import UpdateStats
 from rlgrad.world import LocalWorld, World
+
+if TYPE_CHECKING:
+    from rlgrad.evaluation import Evaluator
 
 log = logging.getLogger("rlgrad")
 
@@ -84,7 +88,7 @@ class SignalWatch:
     """While inside: SIGINT / SIGTERM are recorded (the loop stops after the current update); a
     second SIGINT raises KeyboardInterrupt at once. Outside the main thread it does nothing."""
 
-    def __init__(self):
+    def __init__(self) -> None:
         self.received: int | None = None
         self.previous: dict = {}
 
@@ -126,7 +130,7 @@ class Trainer:
         self.checkpoints = (CheckpointRotation(self.run_dir / rundir.CHECKPOINTS, config.checkpoint.keep)
                             if self.is_main else None)
         self.on_summary = on_summary
-        self.evaluator = None  # built at the first evaluation
+        self.evaluator: Evaluator | None = None  # built at the first evaluation
         self.evaluated = None  # the policy the last evaluation saw
         self.sinks: Sinks | None = None
         self.progress: Progress | None = None
@@ -203,6 +207,7 @@ class Trainer:
                         status = "solved"
                         break
                     if self.schedule.due("checkpoint", step) and self.is_main:
+                        assert self.checkpoints is not None  # rank 0 has them
                         self.checkpoints.save_periodic(step, self.payload())
                         self.note(f"checkpoint at step {step:,}")
                     if stats.stop:
@@ -267,6 +272,7 @@ class Trainer:
             "sps": self.sps(),
             "wall_seconds": self.wall_seconds(),
         }
+        assert self.sinks is not None  # rank 0 (the one that logs rows) has them
         self.sinks.log_row(row)
         ret = "-" if row["episode_return"] is None else f"{row['episode_return']:.2f}"
         self.note(f"step {row['step']:,}: episode return {ret} over {len(pending.returns)} episode(s), "
@@ -290,6 +296,7 @@ class Trainer:
             c.eval_seconds += time.monotonic() - eval_start
             c.final_eval_return, c.final_eval_std = result.mean, result.std
             self.evaluated = policy
+            assert self.sinks is not None and self.checkpoints is not None  # rank 0 has them
             self.sinks.log_eval(c.env_steps, result.mean, result.std, len(result.returns))
             best = c.best_eval_return is None or result.mean > c.best_eval_return
             self.note(f"evaluation at step {c.env_steps:,}: {result.mean:.2f} ± {result.std:.2f} over "
@@ -341,6 +348,7 @@ class Trainer:
             # An interrupted run keeps its partial row in the checkpoint: resuming completes it.
             self.log_row()
         if save:
+            assert self.checkpoints is not None  # rank 0 has them
             self.checkpoints.save_last(self.payload())
         try:
             if self.sinks is not None:

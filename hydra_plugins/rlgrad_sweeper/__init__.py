@@ -28,7 +28,7 @@ import logging
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal, cast
 
 from hydra.core.config_store import ConfigStore
 from hydra.plugins.sweeper import Sweeper
@@ -99,7 +99,8 @@ def search_space(params: dict | None, arguments: list[str]) -> tuple[dict, dict]
     from hydra.core.override_parser.overrides_parser import OverridesParser
 
     lines = [f"{key}={value}" for key, value in (params or {}).items()] + list(arguments)
-    distributions, fixed = {}, {}
+    distributions: dict[str, Any] = {}  # Optuna distributions
+    fixed: dict[str, str] = {}
     for override in OverridesParser.create().parse_overrides(lines):
         name = override.get_key_element()
         value = distribution_of(override)
@@ -164,7 +165,8 @@ def instantiate_sampler(sampler_config: Any, distributions: dict, trials_so_far:
 
     if sampler_config is None:
         return None
-    options = OmegaConf.to_container(OmegaConf.create(sampler_config), resolve=True)
+    # A sampler config is a mapping ({_target_: ..., seed: ...}): its container is a dict.
+    options = cast("dict[str, Any]", OmegaConf.to_container(OmegaConf.create(sampler_config), resolve=True))
     if "seed" in options:
         options["seed"] = derived_seed(options["seed"], trials_so_far)
     if str(options.get("_target_", "")).endswith("GridSampler"):
@@ -239,13 +241,15 @@ class OptunaSweeper(Sweeper):
             import optuna
         except ImportError as exc:
             raise ConfigError(f"hydra/sweeper=optuna needs the sweep extra ({exc}): pip install 'rlgrad[sweep]'") from None
-        distributions, fixed = search_space(OmegaConf.to_container(self.params) if self.params else None, arguments)
+        params = cast("dict | None", OmegaConf.to_container(self.params) if self.params else None)  # a mapping
+        distributions, fixed = search_space(params, arguments)
         storage = make_storage(self.storage)
         existing = self._existing_trials(storage)
         sampler = instantiate_sampler(self.sampler_config, distributions, len(existing))
         pruner = instantiate(self.pruner_config) if self.pruner_config else None
         study = optuna.create_study(study_name=self.study_name, storage=storage, sampler=sampler, pruner=pruner,
-                                    directions=self.directions, load_if_exists=True)
+                                    directions=cast("list[Literal['minimize', 'maximize']]", self.directions),
+                                    load_if_exists=True)  # directions: checked in __init__
         ours = identity_of(self.config, self.directions, distributions)
         try:
             check_identity(study.user_attrs.get(IDENTITY), ours, study.study_name)
@@ -262,6 +266,7 @@ class OptunaSweeper(Sweeper):
             for offset, trial in enumerate(batch):
                 trial.set_user_attr(JOB, job + offset)
             overrides = [tuple(f"{k}={v}" for k, v in {**trial.params, **fixed}.items()) for trial in batch]
+            assert self.launcher is not None  # made by setup()
             returns = self.launcher.launch(overrides, initial_job_idx=job)
             job += len(returns)
             failures = [self._tell(study, trial, result) for trial, result in zip(batch, returns, strict=True)]
@@ -326,6 +331,7 @@ class OptunaSweeper(Sweeper):
         from omegaconf import OmegaConf
         from optuna.trial import TrialState
 
+        assert self.config is not None  # given by setup()
         sweep_dir = Path(str(self.config.hydra.sweep.dir))
         if not any(t.state == TrialState.COMPLETE for t in study.get_trials(deepcopy=False)):
             log.warning("study %s has no completed trial: no optimization_results.yaml", study.study_name)

@@ -15,6 +15,7 @@ from __future__ import annotations
 import logging
 from datetime import timedelta
 from pathlib import Path
+from typing import cast
 
 import torch.distributed as dist
 import torch.multiprocessing as mp
@@ -68,6 +69,7 @@ def launch(config: TrainConfig, run_dir: Path, resume_payload: dict | None = Non
     on_failure = None
     device_type = resolve_device(config.device).type
     method = start_method(config.parallel.start_method, device_type, config.torch_threads, other_threads())
+    rendezvous: SharedSlots | int  # what the ranks meet through: shared memory, or the TCP store's port
     if device_type == "cpu":
         rendezvous = SharedSlots.create(workers, mp.get_context(method))
         on_failure = rendezvous.abort  # a rank waiting for the failed one stops waiting
@@ -89,7 +91,8 @@ def launch(config: TrainConfig, run_dir: Path, resume_payload: dict | None = Non
             group.close()
     first = group.reports.get(0)
     if all(group.reports.get(r) is not None and group.reports[r].kind == "done" for r in range(workers)):
-        return first.result  # even if a signal came as they finished
+        assert first is not None  # rank 0 reported done
+        return cast(dict, first.result)  # even if a signal came as they finished; rank 0's result is its summary
     summary = first.result if first is not None and isinstance(first.result, dict) else {}
     raise RunInterrupted(group.interrupted_by(), run_dir, summary.get("env_steps"))
 

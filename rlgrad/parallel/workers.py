@@ -25,11 +25,15 @@ import threading
 import time
 from dataclasses import dataclass
 from multiprocessing.connection import wait as wait_for
+from typing import TYPE_CHECKING, cast
 
 import torch.multiprocessing as mp
 
 from rlgrad.errors import ConfigError, PeerLost, RunInterrupted, TrainingFailed, UserError, WorkerFailed
 from rlgrad.parallel.world import shutdown
+
+if TYPE_CHECKING:
+    from multiprocessing.context import ForkContext, ForkServerContext, SpawnContext
 
 log = logging.getLogger("rlgrad")
 
@@ -83,7 +87,8 @@ class WorkerGroup:
         self.target, self.args, self.nprocs, self.label = target, args, nprocs, label
         self.on_failure = on_failure
         self.method = method
-        self.ctx = mp.get_context(method)
+        # One of the three start methods (get_context of a str is typed as the base, which has no Process).
+        self.ctx = cast("SpawnContext | ForkContext | ForkServerContext", mp.get_context(method))
         self.procs: list = []
         self.conns: list = []
         self.exits: dict[int, _Exit] = {}

@@ -33,6 +33,7 @@ import os
 import time
 from dataclasses import dataclass
 from datetime import timedelta
+from typing import TYPE_CHECKING
 
 import torch
 import torch.distributed as dist
@@ -40,6 +41,9 @@ import torch.distributed as dist
 from rlgrad.build import resolve_device
 from rlgrad.errors import ConfigError, PeerLost
 from rlgrad.stats import UpdateStats
+
+if TYPE_CHECKING:
+    from multiprocessing.synchronize import Lock
 
 COLLECTIVE_TIMEOUT = timedelta(minutes=10)  # a hang with every process alive (a dead one fails at once)
 EPISODES_PER_EXCHANGE = 32  # episodes per rank and update that fit the one usual collective
@@ -84,6 +88,7 @@ class SyncWorld:
         buffer = torch.zeros(total + self.size * width, dtype=torch.float64, device=self.device)
         buffer[:n_grads] = grad
         if n_moments:
+            assert summed is not None  # n_moments counts its elements
             buffer[n_grads:total] = summed.to(self.device, torch.float64)
         start = total + self.rank * width
         buffer[start:start + width] = block.to(self.device)
@@ -136,7 +141,7 @@ class SharedSlots:
     rows: torch.Tensor  # float64 [2, size, SHARED_CHUNK]: two alternating slots, one row per rank
     arrived: torch.Tensor  # int64 [size]: the last round each rank has written
     aborted: torch.Tensor  # int64 [1]: set by the launching process once a worker has failed
-    lock: object  # a multiprocessing lock: taking it orders the rows' writes before their reads
+    lock: Lock  # a multiprocessing lock: taking it orders the rows' writes before their reads
 
     @classmethod
     def create(cls, size: int, ctx) -> SharedSlots:

@@ -10,6 +10,7 @@ from __future__ import annotations
 import csv
 import math
 from pathlib import Path
+from typing import TextIO
 
 from rlgrad.rundir import EPISODES, EVAL, METRICS
 
@@ -60,7 +61,7 @@ class CsvFile:
         else:
             path.unlink(missing_ok=True)
         self.header = header
-        self.file = None
+        self.file: TextIO | None = None
 
     def write(self, rows: list[dict]) -> None:
         if self.file is None:
@@ -71,6 +72,7 @@ class CsvFile:
                 self.header = list(rows[0])
             if new:
                 self.writer.writerow(self.header)
+        assert self.header is not None  # fixed by the first write
         self.writer.writerows([format_value(row.get(k)) for k in self.header] for row in rows)
         self.file.flush()
 

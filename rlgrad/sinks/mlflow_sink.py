@@ -34,7 +34,7 @@ FAIL_FAST = {"MLFLOW_HTTP_REQUEST_MAX_RETRIES": "2", "MLFLOW_HTTP_REQUEST_BACKOF
              "MLFLOW_HTTP_REQUEST_TIMEOUT": "20"}
 DEFAULT_EXPERIMENT = "rlgrad"  # when neither mlflow.experiment nor MLFLOW_EXPERIMENT_NAME says
 # What the summary's status makes of the MLflow run.
-RUN_STATUS = {"completed": "FINISHED", "solved": "FINISHED", "interrupted": "KILLED", "failed": "FAILED"}
+RUN_STATUS: dict[str | None, str] = {"completed": "FINISHED", "solved": "FINISHED", "interrupted": "KILLED", "failed": "FAILED"}
 
 
 def quiet() -> None:

@@ -21,8 +21,12 @@ import logging
 import math
 import os
 from pathlib import Path
+from typing import TYPE_CHECKING, Literal
 
 from rlgrad.sinks import first_line, run_name, scalar_tags, tracked_config
+
+if TYPE_CHECKING:
+    from wandb import Run
 
 log = logging.getLogger("rlgrad")
 run_log = logging.getLogger("rlgrad.run")  # train.log only: what the tracker resolved
@@ -65,6 +69,7 @@ def last_sent_step(run_dir: Path) -> int:
 class WandbSink:
     name = "wandb"
     tracker = True
+    run: Run | None  # None once closed
 
     def __init__(self, config, run_dir: Path, resume_step: int | None = None, saved: dict | None = None):
         import wandb
@@ -75,7 +80,7 @@ class WandbSink:
         resolved = resolved_options(options, Path(run_dir))
         offline = resolved["mode"] == "offline"
         run_id = (saved or {}).get("run_id")
-        resume = None
+        resume: Literal["allow"] | None = None
         if run_id and resolved["mode"] == "online":
             resume = "allow"  # "must" would fail a run whose first start never reached the server
         values = tracked_config(config)
@@ -104,6 +109,7 @@ class WandbSink:
 
     def _log(self, values: dict[str, float], step: int) -> None:
         if values and step >= self.first_step:
+            assert self.run is not None  # open until close()
             self.run.log(values, step=step)
             if self.steps_file is not None:
                 with self.steps_file.open("a") as record:
@@ -122,6 +128,7 @@ class WandbSink:
     def finish(self, config, summary: dict) -> None:
         finals = {k: v for k, v in summary.items()
                   if isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)}
+        assert self.run is not None  # open until close()
         self.run.summary.update({**finals, "status": summary.get("status")})
         self.exit_code = 0 if summary.get("status") in ("completed", "solved") else 1
 

@@ -23,7 +23,7 @@ EXIT_USER_ERROR = 2
 # (and when preempted): caught, it ends the run as interrupted instead of submitit's handler
 # failing it or requeueing it to start over.
 STOP_SIGNALS = tuple(s for s in (signal.SIGINT, signal.SIGTERM, getattr(signal, "SIGUSR2", None)) if s is not None)
-SIGNAL_EXIT_CODES = {signum: 128 + int(signum) for signum in STOP_SIGNALS}
+SIGNAL_EXIT_CODES: dict[int, int] = {signum: 128 + int(signum) for signum in STOP_SIGNALS}
 
 
 class UserError(Exception):

@@ -15,6 +15,7 @@ import time
 from collections import deque
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import torch
@@ -39,6 +40,9 @@ from rlgrad.rundir import RunLog
 from rlgrad.sinks import Sinks, build_sinks
 from rlgrad.stats import UpdateStats
 from rlgrad.world import LocalWorld, World
+
+if TYPE_CHECKING:
+    from rlgrad.evaluation import Evaluator
 
 log = logging.getLogger("rlgrad")
 
@@ -86,7 +90,7 @@ class SignalWatch:
     the current update); a second SIGINT raises KeyboardInterrupt at once. Outside the main thread
     it does nothing."""
 
-    def __init__(self):
+    def __init__(self) -> None:
         self.received: int | None = None
         self.previous: dict = {}
 
@@ -128,7 +132,7 @@ class Trainer:
         self.checkpoints = (CheckpointRotation(self.run_dir / rundir.CHECKPOINTS, config.checkpoint.keep)
                             if self.is_main else None)
         self.on_summary = on_summary
-        self.evaluator = None  # built at the first evaluation
+        self.evaluator: Evaluator | None = None  # built at the first evaluation
         self.evaluated = None  # the policy the last evaluation saw
         self.sinks: Sinks | None = None
         self.progress: Progress | None = None
@@ -218,6 +222,7 @@ class Trainer:
                     if self.schedule.due("checkpoint", step):
                         ranks = self.rank_states()
                         if self.is_main:
+                            assert self.checkpoints is not None  # rank 0 has them
                             self.checkpoints.save_periodic(step, self.payload(ranks=ranks))
                             self.note(f"checkpoint at step {step:,}")
                     if stats.stop:
@@ -283,6 +288,7 @@ class Trainer:
             "sps": self.sps(),
             "wall_seconds": self.wall_seconds(),
         }
+        assert self.sinks is not None  # rank 0 (the one that logs rows) has them
         self.sinks.log_row(row)
         ret = "-" if row["episode_return"] is None else f"{row['episode_return']:.2f}"
         self.note(f"step {row['step']:,}: episode return {ret} over {len(pending.returns)} episode(s), "
@@ -306,6 +312,7 @@ class Trainer:
             c.eval_seconds += time.monotonic() - eval_start
             c.final_eval_return, c.final_eval_std = result.mean, result.std
             self.evaluated = policy
+            assert self.sinks is not None and self.checkpoints is not None  # rank 0 has them
             self.sinks.log_eval(c.env_steps, result.mean, result.std, len(result.returns))
             best = c.best_eval_return is None or result.mean > c.best_eval_return
             self.note(f"evaluation at step {c.env_steps:,}: {result.mean:.2f} ± {result.std:.2f} over "
@@ -367,8 +374,10 @@ class Trainer:
         if self.pending.updates and status in rundir.FINISHED:
             # An interrupted run keeps its partial row in the checkpoint: resuming completes it.
             self.log_row()
-        payload = self.payload(ranks=ranks) if save else None
+        payload = None
         if save:
+            payload = self.payload(ranks=ranks)
+            assert self.checkpoints is not None  # rank 0 has them
             self.checkpoints.save_last(payload)
         if status == "interrupted":
             summary["continue_with"] = self.continue_command(payload)

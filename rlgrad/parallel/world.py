@@ -36,6 +36,7 @@ import pickle
 import time
 from dataclasses import dataclass
 from datetime import timedelta
+from typing import TYPE_CHECKING
 
 import torch
 import torch.distributed as dist
@@ -43,6 +44,9 @@ import torch.distributed as dist
 from rlgrad.build import resolve_device
 from rlgrad.errors import ConfigError, PeerLost
 from rlgrad.stats import UpdateStats
+
+if TYPE_CHECKING:
+    from multiprocessing.synchronize import Lock
 
 COLLECTIVE_TIMEOUT = timedelta(minutes=10)  # a hang with every process alive (a dead one fails at once)
 EPISODES_PER_EXCHANGE = 32  # episodes per rank and update that fit the one usual collective
@@ -87,6 +91,7 @@ class SyncWorld:
         buffer = torch.zeros(total + self.size * width, dtype=torch.float64, device=self.device)
         buffer[:n_grads] = grad
         if n_moments:
+            assert summed is not None  # n_moments counts its elements
             buffer[n_grads:total] = summed.to(self.device, torch.float64)
         start = total + self.rank * width
         buffer[start:start + width] = block.to(self.device)
@@ -135,9 +140,9 @@ class SyncWorld:
         sizes = torch.zeros(self.size, dtype=torch.float64, device=self.device)
         sizes[self.rank] = len(data)
         self._sum("state gather", sizes)
-        sizes = [int(n) for n in sizes.tolist()]
-        starts = [sum(sizes[:r]) for r in range(self.size)]
-        buffer = torch.zeros(sum(sizes), dtype=torch.float64, device=self.device)
+        lengths = [int(n) for n in sizes.tolist()]
+        starts = [sum(lengths[:r]) for r in range(self.size)]
+        buffer = torch.zeros(sum(lengths), dtype=torch.float64, device=self.device)
         if data:
             mine = torch.frombuffer(bytearray(data), dtype=torch.uint8)
             buffer[starts[self.rank]:starts[self.rank] + len(data)] = mine.to(self.device, torch.float64)
@@ -145,7 +150,7 @@ class SyncWorld:
         if not self.is_main:
             return None
         raw = buffer.to(torch.uint8).cpu().numpy().tobytes()
-        return [state, *(pickle.loads(raw[starts[r]:starts[r] + sizes[r]]) for r in range(1, self.size))]
+        return [state, *(pickle.loads(raw[starts[r]:starts[r] + lengths[r]]) for r in range(1, self.size))]
 
 
 # ---- the shared-memory sum of a local CPU run --------------------------------------------------------
@@ -165,7 +170,7 @@ class SharedSlots:
     rows: torch.Tensor  # float64 [2, size, SHARED_CHUNK]: two alternating slots, one row per rank
     arrived: torch.Tensor  # int64 [size]: the last round each rank has written
     aborted: torch.Tensor  # int64 [1]: set by the launching process once a worker has failed
-    lock: object  # a multiprocessing lock: taking it orders the rows' writes before their reads
+    lock: Lock  # a multiprocessing lock: taking it orders the rows' writes before their reads
 
     @classmethod
     def create(cls, size: int, ctx) -> SharedSlots:

@@ -187,6 +187,7 @@ class TrainConfig:
     checkpoint: CheckpointConfig = field(default_factory=CheckpointConfig)
     seed: int = 0  # seeds python, numpy, torch and the envs (0 is a valid seed)
     total_steps: int = 500_000  # budget in env steps (all workers together)
+    total_episodes: int | None = None  # budget in training episodes (all workers together); null: none
     stop_return: Any = None  # a number, "solved" (env.solved) or null (never stop early)
     log_every_steps: int = 2000  # env steps between rows of metrics.csv
     torch_threads: int = 1  # small nets run fastest on one thread; also keeps sweeps from oversubscribing
@@ -520,6 +521,9 @@ def check_values(config: TrainConfig) -> None:
          "a list of positive widths")
     need(model.obs_clip > 0, "model.obs_clip", model.obs_clip, "> 0")
     need(config.total_steps >= 1, "total_steps", config.total_steps, ">= 1 (a budget in env steps)")
+    if config.total_episodes is not None:
+        need(config.total_episodes >= 1, "total_episodes", config.total_episodes,
+             ">= 1 (a budget in training episodes, for example total_episodes=500), or null for none")
     need(config.seed >= 0, "seed", config.seed, ">= 0")
     need(config.trial_seeds >= 1, "trial_seeds", config.trial_seeds, ">= 1 (seeds each sweep job runs)")
     if config.trial_seeds > 1 and config.resume:

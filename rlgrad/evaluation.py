@@ -31,6 +31,12 @@ class EvalResult:
     def std(self) -> float:
         return float(np.std(self.returns))
 
+    @property
+    def length_mean(self) -> float:
+        """The mean episode length: a return far below the best often comes with every episode
+        running to the time limit (a LunarLander lander hovering instead of landing)."""
+        return float(np.mean(self.lengths))
+
 
 class Evaluator:
     def __init__(self, env_cfg: EnvConfig, episodes: int, device: torch.device):

@@ -37,6 +37,16 @@ def check_finite(values: dict[str, float], where: str) -> None:
                            "the last good checkpoint is kept")
 
 
+def episode_share(left: int, size: int, rank: int) -> int:
+    """Rank ``rank``'s part of ``left`` episodes among ``size`` ranks: as even as possible, the
+    lower ranks taking one more (rank 0, which logs, has one whenever any is left).
+
+    >>> [episode_share(5, 2, r) for r in range(2)], [episode_share(1, 3, r) for r in range(3)]
+    ([3, 2], [1, 0, 0])
+    """
+    return left // size + (rank < left % size)
+
+
 class Learner:
     """Updates ``agent.policy`` from the agent's own experience."""
 
@@ -58,11 +68,15 @@ class Learner:
     def start(self) -> None:
         """Called once before the first update (the Hogwild launcher starts its workers here)."""
 
-    def update(self, at_step: int = 0, stop: bool = False) -> UpdateStats:
-        """One update; ``stop``: this process asks to stop (the returned ``stop`` is the world's)."""
+    def update(self, at_step: int = 0, stop: bool = False, episodes_left: int | None = None) -> UpdateStats:
+        """One update; ``stop``: this process asks to stop (the returned ``stop`` is the world's);
+        ``episodes_left``: the run's episode budget left, over the world (None: no such budget).
+        This rank collects at most its :func:`episode_share` of it (an algorithm that collects
+        whole episodes stops there; one that collects n steps cannot, and ignores it)."""
         algorithm = self.agent.algorithm
         self.optimizer.lr = self.lr_at(at_step)
-        batch = algorithm.collect()
+        most = None if episodes_left is None else episode_share(episodes_left, self.world.size, self.world.rank)
+        batch = algorithm.collect(max_episodes=most)
         terms = algorithm.losses(batch)
         loss = terms.pop("loss")
         self.optimizer.zero_grad(set_to_none=True)

@@ -20,7 +20,7 @@ from rlgrad.rundir import CONFIG as RUN_CONFIG
 from rlgrad.train import resolve_run_config
 
 # Keys (or key prefixes ending in ".") that a resumed run may change.
-RESUMABLE = ("total_steps", "stop_return", "eval.", "checkpoint.", "log_every_steps", "progress",
+RESUMABLE = ("total_steps", "total_episodes", "stop_return", "eval.", "checkpoint.", "log_every_steps", "progress",
              "torch_threads", "device", "resume", "optimized_metric", "resume_new_episodes")
 
 
@@ -81,10 +81,15 @@ def prepare_resume(cfg: DictConfig, task_overrides: list[str]) -> tuple[TrainCon
             "could not be saved in its checkpoint, so it cannot continue exactly; add resume_new_episodes=true "
             "to continue with new episodes (the resumed run then differs from an uninterrupted one)"
         )
-    steps = payload["counters"]["env_steps"]
+    steps, episodes = payload["counters"]["env_steps"], payload["counters"]["episodes"]
     if steps >= config.total_steps:
         raise ConfigError(
             f"resume={cfg.resume}: the run already has {steps:,} of total_steps={config.total_steps:,}; "
             f"raise the budget, for example total_steps={2 * config.total_steps}"
+        )
+    if config.total_episodes is not None and episodes >= config.total_episodes:
+        raise ConfigError(
+            f"resume={cfg.resume}: the run already has {episodes:,} of total_episodes={config.total_episodes:,}; "
+            f"raise the budget, for example total_episodes={2 * config.total_episodes}"
         )
     return config, payload, run_dir

@@ -59,10 +59,11 @@ class EpisodeBatch:
     rewards: list[Tensor] = field(default_factory=list)  # [L_i]
     steps: int = 0
     episodes: EpisodeStats = field(default_factory=EpisodeStats)
+    obs_shape: tuple[int, ...] = ()  # one observation's shape: the rows of a batch of no episodes
 
     def new_observations(self) -> Tensor:
         """Every observation the episodes saw, as rows."""
-        return torch.cat(self.obs)
+        return torch.cat(self.obs) if self.obs else torch.zeros((0, *self.obs_shape))
 
 
 class Collector:
@@ -164,18 +165,20 @@ class Collector:
             self.episode_length[finished] = 0
         self.reset_pending = done.copy()
 
-    def collect_episodes(self, min_episodes: int) -> EpisodeBatch:
+    def collect_episodes(self, min_episodes: int, max_episodes: int | None = None) -> EpisodeBatch:
         """Whole episodes (REINFORCE), in rounds: every env plays one episode from a fresh reset.
 
         Rounds run until at least ``min_episodes`` episodes are complete, so an update holds
-        ``min_episodes`` rounded up to a multiple of ``num_envs``.
+        ``min_episodes`` rounded up to a multiple of ``num_envs``, but never more than
+        ``max_episodes``: of a round that would pass it, the first envs' episodes are kept and the
+        others are dropped (neither learned from nor counted).
         """
-        batch = EpisodeBatch()
+        batch = EpisodeBatch(obs_shape=tuple(self.obs.shape[1:]))
         while len(batch.rewards) < min_episodes:
-            self._collect_round(batch)
+            self._collect_round(batch, None if max_episodes is None else max_episodes - len(batch.rewards))
         return batch
 
-    def _collect_round(self, batch: EpisodeBatch) -> None:
+    def _collect_round(self, batch: EpisodeBatch, keep: int | None = None) -> None:
         if not self.fresh:
             obs, _ = self.envs.reset()
             self.obs = self._to_tensor(obs)
@@ -196,7 +199,7 @@ class Collector:
         actions_all = torch.stack(action_steps)
         rewards_all = torch.as_tensor(np.stack(reward_steps), dtype=torch.float32, device=self.device)
         lengths = np.stack(active_steps).sum(axis=0)
-        for i, length in enumerate(lengths.tolist()):
+        for i, length in enumerate(lengths.tolist()[:keep]):
             batch.obs.append(obs_all[:length, i])
             batch.actions.append(actions_all[:length, i])
             batch.rewards.append(rewards_all[:length, i])

@@ -54,6 +54,7 @@ class Counters:
     best_eval_return: float | None = None
     final_eval_return: float | None = None
     final_eval_std: float | None = None
+    final_eval_length: float | None = None  # the mean episode length of the last evaluation
     solved_at_step: int | None = None
     solved_at_episode: int | None = None
     solved_at_seconds: float | None = None
@@ -78,6 +79,30 @@ class Schedule:
             return False
         self.next[name] = self._after(name, step)
         return True
+
+
+@dataclass(frozen=True)
+class Budget:
+    """``total_steps`` and ``total_episodes`` (None: no episode budget), counted over all workers:
+    whichever is reached first ends the run. The loop stops after the update that reaches it; an
+    update collecting whole episodes (REINFORCE) is told how many are left and collects no more."""
+
+    steps: int
+    episodes: int | None = None
+
+    @classmethod
+    def of(cls, config: TrainConfig) -> Budget:
+        return cls(config.total_steps, config.total_episodes)
+
+    def spent(self, steps: int, episodes: int) -> bool:
+        return steps >= self.steps or (self.episodes is not None and episodes >= self.episodes)
+
+    def episodes_left(self, episodes: int) -> int | None:
+        return None if self.episodes is None else max(self.episodes - episodes, 0)
+
+    def describe(self) -> str:
+        """``step 500,000`` or ``step 500,000 or episode 500``: where the run ends, for train.log."""
+        return f"step {self.steps:,}" + (f" or episode {self.episodes:,}" if self.episodes is not None else "")
 
 
 class SignalWatch:
@@ -118,6 +143,7 @@ class Trainer:
         self.world = world or LocalWorld()
         self.is_main = self.world.is_main
         self.stop_return = resolve_stop_return(config)
+        self.budget = Budget.of(config)
         self.device = resolve_device(config.device)
         self.counters = Counters()
         self.pending = UpdateStats()  # since the last metrics.csv row
@@ -181,20 +207,21 @@ class Trainer:
         if self.is_main:
             self.sinks = build_sinks(cfg, self.run_dir, step if resume_payload is not None else None,
                                      self.saved_sinks)
-            self.progress = Progress(cfg.total_steps, cfg.progress)
+            self.progress = Progress(cfg.total_steps, cfg.progress, total_episodes=cfg.total_episodes)
             self.run_log = RunLog(self.run_dir)
             start = f"resumed at step {step:,}" if resume_payload is not None else "started"
             scaling = describe_scaled_lr(cfg, self.learner.workers)
             self.note(f"{start}: {cfg.algo.name} on {cfg.env.id} ({cfg.env.vectorization}, {cfg.env.num_envs} envs "
-                      f"x {self.learner.workers} process(es)), seed {cfg.seed}, until step {cfg.total_steps:,}"
+                      f"x {self.learner.workers} process(es)), seed {cfg.seed}, until {self.budget.describe()}"
                       + (f", {scaling}" if scaling else ""))
         status, error, failure = "completed", None, None
         with SignalWatch() as signals:
             try:
                 self.learner.start()
                 self.started, self.start_steps = time.monotonic(), self.counters.env_steps
-                while self.counters.env_steps < cfg.total_steps:
-                    stats = self.learner.update(at_step=self.counters.env_steps, stop=signals.received is not None)
+                while not self.budget.spent(self.counters.env_steps, self.counters.episodes):
+                    stats = self.learner.update(at_step=self.counters.env_steps, stop=signals.received is not None,
+                                                episodes_left=self.budget.episodes_left(self.counters.episodes))
                     self.record(stats)
                     step = self.counters.env_steps
                     if self.is_main and self.schedule.due("log", step):
@@ -288,12 +315,15 @@ class Trainer:
             result = self.evaluator.evaluate(policy, self.config.eval.deterministic,
                                              eval_seed(self.config.seed, c.evaluations))
             c.eval_seconds += time.monotonic() - eval_start
-            c.final_eval_return, c.final_eval_std = result.mean, result.std
+            c.final_eval_return, c.final_eval_std, c.final_eval_length = result.mean, result.std, result.length_mean
             self.evaluated = policy
-            self.sinks.log_eval(c.env_steps, result.mean, result.std, len(result.returns))
+            self.sinks.log_eval({"step": c.env_steps, "return_mean": result.mean, "return_std": result.std,
+                                 "episodes": len(result.returns), "length_mean": result.length_mean,
+                                 "episode": c.episodes})
             best = c.best_eval_return is None or result.mean > c.best_eval_return
             self.note(f"evaluation at step {c.env_steps:,}: {result.mean:.2f} ± {result.std:.2f} over "
-                      f"{len(result.returns)} episodes" + (" (best so far: checkpoints/best.pt)" if best else ""))
+                      f"{len(result.returns)} episodes of mean length {result.length_mean:.1f}"
+                      + (" (best so far: checkpoints/best.pt)" if best else ""))
             if best:
                 c.best_eval_return = result.mean
                 self.checkpoints.save_best(self.payload(policy))
@@ -318,6 +348,7 @@ class Trainer:
             "wall_seconds": round(wall, 3),
             "final_eval_return": c.final_eval_return,
             "final_eval_std": c.final_eval_std,
+            "final_eval_length": c.final_eval_length,
             "best_eval_return": c.best_eval_return,
             "stop_return": self.stop_return,
             "solved_at_step": c.solved_at_step,

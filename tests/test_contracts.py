@@ -135,8 +135,8 @@ class Recorded:
     def __init__(self, algorithm):
         self.algorithm, self.batches = algorithm, []
 
-    def collect(self):
-        self.batches.append(self.algorithm.collect())
+    def collect(self, max_episodes=None):
+        self.batches.append(self.algorithm.collect(max_episodes))
         return self.batches[-1]
 
     def __getattr__(self, name):
@@ -464,7 +464,7 @@ class FixedBatch:
     def __init__(self, algorithm, batch):
         self.algorithm, self.batch = algorithm, batch
 
-    def collect(self):
+    def collect(self, max_episodes=None):
         return self.batch
 
     def __getattr__(self, name):
@@ -516,7 +516,7 @@ def test_hogwild_worker_applies_its_own_gradient_to_the_shared_weights():
     link = Link()
     try:  # worker 1's whole life, in this process: one update (total_steps=1)
         hogwild._worker(1, 2, link, config, launcher.policy, launcher.optimizer.state, launcher.global_steps,
-                        launcher.stop_event)
+                        launcher.global_episodes, launcher.stop_event)
     finally:
         for s, handler in handlers.items():
             signal.signal(s, handler)

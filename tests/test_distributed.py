@@ -128,7 +128,7 @@ class FixedBatch:
     def __init__(self, algorithm, batch: Rollout):
         self.algorithm, self.batch = algorithm, batch
 
-    def collect(self) -> Rollout:
+    def collect(self, max_episodes=None) -> Rollout:
         return self.batch
 
     def losses(self, batch: Rollout):

@@ -287,12 +287,12 @@ def test_second_sigint_stops_at_once(tmp_path, monkeypatch):
     algorithm = trainer.learner.agent.algorithm
     collect, calls = algorithm.collect, {"n": 0}
 
-    def collect_then_ctrl_c_twice():
+    def collect_then_ctrl_c_twice(max_episodes=None):
         calls["n"] += 1
         if calls["n"] == 50:
             os.kill(os.getpid(), signal.SIGINT)  # the first: finish the update, then save
             os.kill(os.getpid(), signal.SIGINT)  # the second, before the update ends: stop now
-        return collect()
+        return collect(max_episodes)
 
     monkeypatch.setattr(algorithm, "collect", collect_then_ctrl_c_twice)
     handler = signal.getsignal(signal.SIGINT)  # default_int_handler, or SIG_IGN under a background shell job

@@ -22,7 +22,10 @@ class ActorCritic:
         # algo.normalize_reward: each env's discounted return so far (carried across rollouts).
         self.return_carry = torch.zeros(collector.num_envs) if collector is not None else None
 
-    def collect(self) -> Rollout:
+    def collect(self, max_episodes: int | None = None) -> Rollout:
+        """``n_steps`` steps of every env. An episode budget (``max_episodes``) cannot cut a
+        rollout: episodes end anywhere in it, several at once, so the run stops after the update
+        that reaches the budget, with the episodes that ended in that update's rollout."""
         return self.collector.collect(self.cfg.n_steps)
 
     def learning_rewards(self, batch: Rollout) -> torch.Tensor:

@@ -15,8 +15,12 @@ class Reinforce:
         self.policy = policy
         self.collector = collector
 
-    def collect(self) -> EpisodeBatch:
-        return self.collector.collect_episodes(self.cfg.episodes_per_update)
+    def collect(self, max_episodes: int | None = None) -> EpisodeBatch:
+        """``episodes_per_update`` episodes (rounded up to whole rounds of the envs), at most
+        ``max_episodes`` (what an episode budget leaves this process; 0: an empty batch)."""
+        wanted = self.cfg.episodes_per_update if max_episodes is None else min(self.cfg.episodes_per_update,
+                                                                               max_episodes)
+        return self.collector.collect_episodes(wanted, max_episodes)
 
     def episode_returns(self, batch: EpisodeBatch) -> torch.Tensor:
         """The update's G_t, episode after episode, in the configured mode."""
@@ -35,6 +39,9 @@ class Reinforce:
         """Nothing carries over between REINFORCE's updates: each holds whole episodes."""
 
     def losses(self, batch: EpisodeBatch) -> dict[str, torch.Tensor]:
+        if not batch.rewards:  # a sync worker left no episode of the budget: it adds a zero gradient
+            zero = sum(p.sum() for p in self.policy.parameters()) * 0.0
+            return {"loss": zero, "policy_loss": zero.detach()}
         dist, _ = self.policy(torch.cat(batch.obs))
         log_probs = dist.log_prob(torch.cat(batch.actions))
         return losses.reinforce_loss(log_probs, self.episode_returns(batch), len(batch.rewards))

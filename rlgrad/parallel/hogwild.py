@@ -3,9 +3,12 @@
 The launching process builds the policy, moves its parameters and the optimizer's state to shared
 memory and starts ``parallel.workers`` workers. Each worker runs the one
 :class:`~rlgrad.learner.Learner` update on its own envs, with an optimizer whose state tensors
-are the shared ones, so its steps change the shared weights in place. A shared counter holds the
-global step count (workers stop at ``total_steps``); every ``STATS_EVERY`` seconds a worker pipes
-its :class:`~rlgrad.stats.UpdateStats` to the launcher.
+are the shared ones, so its steps change the shared weights in place. Shared counters hold the
+global step and episode counts: a worker starts an update only while the run's
+:class:`~rlgrad.trainer.Budget` is not spent, collects at most the episodes left when it starts,
+and adds its own after it (so workers updating at the same time may together pass
+``total_episodes``). Every ``STATS_EVERY`` seconds a worker pipes its
+:class:`~rlgrad.stats.UpdateStats` to the launcher.
 
 In the launcher, :class:`HogwildLearner` stands in for a learner: its ``update`` returns the
 workers' reports, ``eval_policy`` a snapshot of the shared weights (the workers go on while it is
@@ -41,7 +44,7 @@ from rlgrad.errors import ConfigError, RunInterrupted, WorkerFailed
 from rlgrad.learner import Learner
 from rlgrad.parallel.workers import FAILURE_GRACE, READY, WorkerGroup, WorkerLink, other_threads, start_method
 from rlgrad.stats import UpdateStats
-from rlgrad.trainer import Trainer
+from rlgrad.trainer import Budget, Trainer
 
 log = logging.getLogger("rlgrad")
 
@@ -50,7 +53,7 @@ POLL_EVERY = 0.2  # s the launcher waits for reports before it looks again
 
 
 def _worker(rank: int, nprocs: int, link: WorkerLink, config: TrainConfig, policy, optimizer_state: list,
-            global_steps, stop_event) -> None:
+            global_steps, global_episodes, stop_event) -> None:
     """One Hogwild worker: its own envs, actions and gradients; the shared weights and optimizer state."""
     stopping: list[int] = []
     for signum in (signal.SIGINT, signal.SIGTERM):
@@ -64,10 +67,13 @@ def _worker(rank: int, nprocs: int, link: WorkerLink, config: TrainConfig, polic
                           stats_lock=global_steps.get_lock())
         link.send(READY)
         report, last = UpdateStats(), time.monotonic()
-        while not stop_event.is_set() and not stopping and global_steps.value < config.total_steps:
-            stats = learner.update(at_step=global_steps.value)
-            with global_steps.get_lock():
+        budget = Budget.of(config)
+        while not stop_event.is_set() and not stopping and not budget.spent(global_steps.value, global_episodes.value):
+            stats = learner.update(at_step=global_steps.value,
+                                   episodes_left=budget.episodes_left(global_episodes.value))
+            with global_steps.get_lock():  # the one lock of both counters
                 global_steps.value += stats.steps
+                global_episodes.value += len(stats.returns)
             report.add(stats)
             if time.monotonic() - last >= STATS_EVERY:
                 link.send(report)
@@ -98,9 +104,12 @@ class HogwildLearner:
                               other_threads(trackers=config.logger.mlflow or config.logger.wandb))
         ctx = mp.get_context(method)
         self.global_steps = ctx.Value("q", 0)
+        self.global_episodes = ctx.Value("q", 0)  # changed under global_steps' lock, with it
+        self.budget = Budget.of(config)
         self.stop_event = ctx.Event()
         self.group = WorkerGroup(_worker, (config, self.policy, self.optimizer.share_memory(), self.global_steps,
-                                           self.stop_event), self.workers, label="async worker", method=method)
+                                           self.global_episodes, self.stop_event), self.workers,
+                                 label="async worker", method=method)
         self.reported = 0  # steps the reports have counted so far
         self.waiting = UpdateStats()  # reports that came while the workers were starting
 
@@ -115,16 +124,17 @@ class HogwildLearner:
                 elif isinstance(message, UpdateStats):
                     self.waiting.add(message)
 
-    def update(self, at_step: int = 0, stop: bool = False) -> UpdateStats:
-        """The reports that have come since the last call (at least one, unless the run must stop)."""
+    def update(self, at_step: int = 0, stop: bool = False, episodes_left: int | None = None) -> UpdateStats:
+        """The reports that have come since the last call (at least one, unless the run must stop);
+        the workers keep to the budget themselves, through the shared counters."""
         stats, self.waiting = self.waiting, UpdateStats()
         while not (stats.updates or stop):
             for _, message in self.group.poll(POLL_EVERY):
                 if isinstance(message, UpdateStats):
                     stats.add(message)
             if not stats.updates and not self.group.alive():  # every worker has stopped and reported
-                if self.global_steps.value < self.config.total_steps:
-                    log.warning("every worker stopped before total_steps: ending the run as interrupted")
+                if not self.budget.spent(self.global_steps.value, self.global_episodes.value):
+                    log.warning("every worker stopped before the budget was spent: ending the run as interrupted")
                     stop = True
                 else:  # done: count what no report carried, never wait for reports that cannot come
                     stats.steps += max(0, self.global_steps.value - self.reported - stats.steps)
@@ -160,6 +170,7 @@ class HogwildLearner:
         self.optimizer.load_state_dict(payload["optimizer"])
         checkpoint.set_rng_state(payload["rng"])
         self.global_steps.value = self.reported = int(payload["counters"]["env_steps"])
+        self.global_episodes.value = int(payload["counters"]["episodes"])
         return False
 
     def close(self) -> None:

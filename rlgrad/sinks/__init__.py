@@ -1,7 +1,8 @@
 """Where a run's metrics go: the sinks named by ``logger=[csv,tensorboard,...]``, fanned out by :class:`Sinks`.
 
 Every sink gets the same calls (``log_row``, ``log_eval``, ``log_episodes``, ``finish``) and uses
-the same names: the ``metrics.csv`` columns, as TensorBoard tags (:func:`tag_for`) in every tracker.
+the same names: the ``metrics.csv`` columns, as TensorBoard tags (:func:`tag_for`) in every tracker,
+and the ``eval.csv`` columns under ``eval/`` (:data:`EVAL_TAGS`).
 Only rank 0 of a run has sinks. A resumed run passes each sink the step of its checkpoint (rows
 and points past it are dropped, as the run writes them again) and the state the sink saved in
 the checkpoint (a tracker's run id, so the run continues the same tracker run).
@@ -32,6 +33,8 @@ TAGS = {
     "lr": "charts/learning_rate",
 }
 NOT_LOGGED_AS_TAGS = ("step", "wall_seconds", "update")
+# eval.csv columns that trackers and TensorBoard plot, as eval/<column>.
+EVAL_TAGS = ("return_mean", "return_std", "length_mean")
 WALL_COLUMNS = ("sps", "wall_seconds")  # the only metrics.csv columns that differ between identical runs
 SINK_NAMES = ("csv", "tensorboard", "mlflow", "wandb")
 
@@ -79,8 +82,10 @@ class Sinks:
         """One metrics.csv row (``step`` first)."""
         self._each("log_row", row)
 
-    def log_eval(self, step: int, mean: float, std: float, episodes: int) -> None:
-        self._each("log_eval", step, mean, std, episodes)
+    def log_eval(self, row: dict) -> None:
+        """One eval.csv row: ``step``, ``return_mean``, ``return_std``, ``episodes`` (evaluated),
+        ``length_mean``, ``episode`` (training episodes by then)."""
+        self._each("log_eval", row)
 
     def log_episodes(self, rows: list[dict]) -> None:
         """Finished training episodes: ``step, episode, return, length, worker`` each."""
@@ -103,6 +108,11 @@ class Sinks:
 
 # Trackers: logger name (also the package it needs and rlgrad's extra) -> (module, class).
 TRACKERS = {"mlflow": ("rlgrad.sinks.mlflow_sink", "MlflowSink"), "wandb": ("rlgrad.sinks.wandb_sink", "WandbSink")}
+
+
+def eval_tags(row: dict) -> dict[str, float]:
+    """An eval.csv row as ``{eval/<column>: value}`` (:data:`EVAL_TAGS`)."""
+    return {f"eval/{k}": float(row[k]) for k in EVAL_TAGS if row.get(k) is not None}
 
 
 def first_line(exc: BaseException) -> str:

@@ -13,7 +13,8 @@ from pathlib import Path
 
 from rlgrad.rundir import EPISODES, EVAL, METRICS
 
-EVAL_COLUMNS = ["step", "return_mean", "return_std", "episodes"]
+# episodes: how many were evaluated; episode: training episodes finished by then (metrics.csv's episode)
+EVAL_COLUMNS = ["step", "return_mean", "return_std", "episodes", "length_mean", "episode"]
 EPISODE_COLUMNS = ["step", "episode", "return", "length", "worker"]
 
 
@@ -92,8 +93,8 @@ class CsvSink:
     def log_row(self, row: dict) -> None:
         self.metrics.write([row])
 
-    def log_eval(self, step: int, mean: float, std: float, episodes: int) -> None:
-        self.eval.write([{"step": step, "return_mean": mean, "return_std": std, "episodes": episodes}])
+    def log_eval(self, row: dict) -> None:
+        self.eval.write([row])
 
     def log_episodes(self, rows: list[dict]) -> None:
         self.episodes.write(rows)

@@ -21,7 +21,7 @@ import os
 import time
 from pathlib import Path
 
-from rlgrad.sinks import run_name, scalar_tags, tracked_config
+from rlgrad.sinks import eval_tags, run_name, scalar_tags, tracked_config
 
 # MLflow retries an unreachable server 7 times with exponential backoff and a 120 s timeout: a
 # run would wait minutes before its one warning. rlgrad's defaults (the user's variables win):
@@ -122,8 +122,8 @@ class MlflowSink:
     def log_row(self, row: dict) -> None:
         self._log(scalar_tags(row), int(row["step"]))
 
-    def log_eval(self, step: int, mean: float, std: float, episodes: int) -> None:
-        self._log({"eval/return_mean": mean, "eval/return_std": std}, step)
+    def log_eval(self, row: dict) -> None:
+        self._log(eval_tags(row), int(row["step"]))
 
     def log_episodes(self, rows: list[dict]) -> None:
         """Not sent: thousands of points per run, one request each batch; episodes.csv has them and

@@ -13,12 +13,14 @@ from dataclasses import asdict
 from pathlib import Path
 
 from rlgrad.rundir import TENSORBOARD
-from rlgrad.sinks import scalar_tags
+from rlgrad.sinks import eval_tags, scalar_tags
 
 
 def hparams_of(config) -> dict:
-    """``algo``, ``env``, ``seed``, ``total_steps``, ``env.num_envs`` and every ``algo.*`` and ``model.*`` value."""
+    """``algo``, ``env``, ``seed``, ``total_steps``, ``total_episodes``, ``env.num_envs`` and every ``algo.*``
+    and ``model.*`` value."""
     return {"algo": config.algo.name, "env": config.env.id, "seed": config.seed, "total_steps": config.total_steps,
+            "total_episodes": config.total_episodes,
             "env.num_envs": config.env.num_envs,
             **{f"algo.{k}": v for k, v in asdict(config.algo).items() if k != "name"},
             **{f"model.{k}": v for k, v in asdict(config.model).items() if k != "name"}}
@@ -66,9 +68,9 @@ class TensorBoardSink:
         for tag, value in scalar_tags(row).items():
             self.writer.add_scalar(tag, value, step)
 
-    def log_eval(self, step: int, mean: float, std: float, episodes: int) -> None:
-        self.writer.add_scalar("eval/return_mean", mean, step)
-        self.writer.add_scalar("eval/return_std", std, step)
+    def log_eval(self, row: dict) -> None:
+        for tag, value in eval_tags(row).items():
+            self.writer.add_scalar(tag, value, int(row["step"]))
 
     def log_episodes(self, rows: list[dict]) -> None:
         """Per-episode returns are in episodes.csv; TensorBoard keeps the per-row means."""

@@ -18,7 +18,7 @@ import math
 import os
 from pathlib import Path
 
-from rlgrad.sinks import first_line, run_name, scalar_tags, tracked_config
+from rlgrad.sinks import eval_tags, first_line, run_name, scalar_tags, tracked_config
 
 log = logging.getLogger("rlgrad")
 
@@ -98,8 +98,8 @@ class WandbSink:
     def log_row(self, row: dict) -> None:
         self._log(scalar_tags(row), int(row["step"]))
 
-    def log_eval(self, step: int, mean: float, std: float, episodes: int) -> None:
-        self._log({"eval/return_mean": mean, "eval/return_std": std}, step)
+    def log_eval(self, row: dict) -> None:
+        self._log(eval_tags(row), int(row["step"]))
 
     def log_episodes(self, rows: list[dict]) -> None:
         """Not sent: W&B keeps one history row per step, and thousands of episodes would be

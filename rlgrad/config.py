@@ -256,6 +256,8 @@ def register_schema() -> None:
     store.store(name="train_schema", node=TrainConfig)
     if not OmegaConf.has_resolver("rlgrad.env_name"):  # the run directory's name: hydra.run.dir
         OmegaConf.register_new_resolver("rlgrad.env_name", lambda name, env_id: name or env_slug(env_id))
+    if not OmegaConf.has_resolver("rlgrad.config_groups"):  # rlgrad train --help: hydra.help.template
+        OmegaConf.register_new_resolver("rlgrad.config_groups", lambda: config_groups_help())
     for name, schema in ALGO_SCHEMA_NODES.items():
         store.store(group="schema/algo", name=name, node=schema)
 
@@ -267,6 +269,13 @@ register_schema()
 def group_options(group: str) -> list[str]:
     """The options of a config group: the YAML files in its directory."""
     return sorted(p.stem for p in (CONFIG_DIR / group).glob("*.yaml"))
+
+
+def config_groups_help() -> str:
+    """``group: option, option, ...`` per line for the groups a user chooses from (:data:`GROUPS`):
+    ``rlgrad train --help`` lists these, not the internal ones (``schema/algo``, the ``tuned``
+    files that the algo and env options pick by themselves)."""
+    return "\n".join(f"{group}: {', '.join(group_options(group))}" for group in sorted(GROUPS))
 
 
 def compose_config(*overrides: str) -> DictConfig:

@@ -1,4 +1,4 @@
-"""``rlgrad report PATH... [out=DIR plot=true|false baseline=GROUP curve=eval|train]``: compare runs.
+"""``rlgrad report PATH... [out=DIR plot=true|false baseline=GROUP curve=eval|train x=steps|episodes]``: compare runs.
 
 Every directory under each PATH that holds ``.hydra/config.yaml`` is a run (a trial directory,
 holding ``trial.json``, is looked into: its ``seed_<s>/`` sub-runs are the runs). Runs are split by
@@ -9,9 +9,11 @@ differ between the env's groups (``algo=a2c algo.lr=0.001``). Per group, over th
 finished (``summary.json`` status ``completed`` or ``solved``):
 
 - final and best evaluation return: mean ± sample std over seeds, and the IQM (interquartile
-  mean: the mean of the middle 50 %, robust to one lucky or unlucky seed);
-- how many of the runs that had a ``stop_return`` solved, the median env steps and wall seconds
-  to do so;
+  mean: the mean of the middle 50 %, robust to one lucky or unlucky seed), and the final
+  evaluation's mean episode length (a final return far below the best often comes with episodes
+  that all run to the time limit);
+- how many of the runs that had a ``stop_return`` solved, the median env steps (``x=episodes``:
+  training episodes) and wall seconds to do so;
 - mean steps per second.
 
 ``baseline=GROUP`` compares every other group of an env with that env's baseline group on final
@@ -21,9 +23,9 @@ evaluation return: the probability of improvement (rliable's ``P(X > Y)`` over s
 Failed, interrupted and unfinished runs (no ``summary.json``: still running, or killed) are
 counted and listed apart, never averaged in. Outputs: the tables on stdout, ``report.md``,
 ``report.csv`` (full precision, one row per group, with its env) and ``learning_curves.png`` (one
-panel per env: return vs env steps, the mean over seeds with a 95 % bootstrap confidence band; the
-evaluation return, or with ``curve=train`` the training episodes' return) in ``out=DIR``
-(default: the first PATH).
+panel per env: return vs env steps, or with ``x=episodes`` vs training episodes, the mean over
+seeds with a 95 % bootstrap confidence band; the evaluation return, or with ``curve=train`` the
+training episodes' return) in ``out=DIR`` (default: the first PATH).
 
 The statistics are pure functions of plain numbers (:func:`iqm`, :func:`mean_std`,
 :func:`bootstrap_band`, :func:`probability_of_improvement`, :func:`bootstrap_difference_ci`,
@@ -50,6 +52,7 @@ from rlgrad.rundir import CONFIG as RUN_CONFIG
 from rlgrad.rundir import EPISODES, EVAL, FINISHED, HYDRA_CONFIG, OVERRIDES, SUMMARY, TRIAL, TRIAL_RUN_PREFIX
 
 CURVES = ("eval", "train")
+AXES = ("steps", "episodes")  # x=: env steps, or training episodes (eval.csv's and episodes.csv's episode)
 SPEC = CommandSpec(
     name="report", usage="PATH... [key=value ...]",
     summary="Compare runs and sweeps under PATH...: per env a table (stdout, report.md, report.csv) and a "
@@ -59,10 +62,12 @@ SPEC = CommandSpec(
         "plot": Key(bool, "true", "write learning_curves.png"),
         "baseline": Key(str, "none", "a group name (algo=reinforce): P(improvement) and IQM-difference CIs vs it"),
         "curve": Key(str, "eval", "eval (evaluation returns) | train (training episodes' returns)"),
+        "x": Key(str, "steps", "steps | episodes: the plot's x axis, and what the table's to-solve column counts"),
     },
     examples=["outputs/multirun/2026-01-01_12-00-00-000000",
               "outputs/multirun/A outputs/multirun/B out=reports/a_vs_b",
-              "outputs/multirun/2026-01-01_12-00-00-000000 baseline=algo=reinforce curve=train"],
+              "outputs/multirun/2026-01-01_12-00-00-000000 baseline=algo=reinforce curve=train",
+              "outputs/reinforce-cartpole x=episodes curve=train"],
     positional=-1,
 )
 UNFINISHED = "unfinished"  # no summary.json: still running, or killed before it could write one
@@ -84,7 +89,7 @@ CSV_COLUMNS = [
     "final_return_mean", "final_return_std", "final_return_iqm",
     "best_return_mean", "best_return_std", "best_return_iqm",
     "solved", "stop_return_runs", "solve_steps_median", "solve_seconds_median", "sps_mean",
-    *COMPARISON_COLUMNS,
+    *COMPARISON_COLUMNS, "final_length_mean", "solve_episodes_median",
 ]
 
 
@@ -316,7 +321,8 @@ def training_curve(steps, returns, window: int = TRAIN_WINDOW) -> tuple[np.ndarr
 
     Episodes in step order (file order within a step), smoothed by :func:`rolling_mean`; several
     episodes end at the same step (one update, several envs or workers), and the point there is the
-    mean of the last ``window`` episodes finished by then.
+    mean of the last ``window`` episodes finished by then. Given episode numbers for ``steps``
+    (``x=episodes``), every episode is a point.
 
     >>> [a.tolist() for a in training_curve([10, 10, 20], [1.0, 3.0, 5.0], window=2)]
     [[10.0, 20.0], [2.0, 4.0]]
@@ -338,6 +344,8 @@ def group_stats(summaries: list[dict]) -> dict:
     """
     final = [s.get("final_eval_return") for s in summaries]
     best = [s.get("best_eval_return") for s in summaries]
+    # None in the summaries of runs from before it was recorded: left out of the mean
+    final_length = [s.get("final_eval_length") for s in summaries]
     solved = [s for s in summaries if s.get("solved_at_step") is not None]
     attempted = [s for s in summaries if s.get("stop_return") is not None or s.get("solved_at_step") is not None]
     final_mean, final_std = mean_std(final)
@@ -345,9 +353,11 @@ def group_stats(summaries: list[dict]) -> dict:
     return {
         "final_return_mean": final_mean, "final_return_std": final_std, "final_return_iqm": iqm(final),
         "best_return_mean": best_mean, "best_return_std": best_std, "best_return_iqm": iqm(best),
+        "final_length_mean": mean_std(final_length)[0],
         "solved": len(solved) if attempted else None,
         "stop_return_runs": len(attempted),
         "solve_steps_median": median([s["solved_at_step"] for s in solved]),
+        "solve_episodes_median": median([s.get("solved_at_episode") for s in solved]),
         "solve_seconds_median": median([s.get("solved_at_seconds") for s in solved]),
         "sps_mean": mean_std([s.get("sps") for s in summaries])[0],
     }
@@ -377,7 +387,10 @@ class Run:
     status: str  # completed | solved | failed | interrupted | unfinished | unreadable | ...
     steps: np.ndarray = field(default_factory=lambda: np.zeros(0))  # eval.csv
     returns: np.ndarray = field(default_factory=lambda: np.zeros(0))
-    # curve=train: the smoothed training_curve of episodes.csv; None when the run has no episodes.csv
+    # eval.csv's episode (training episodes at each evaluation); empty in a file from before the column
+    episodes: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    # curve=train: the smoothed training_curve of episodes.csv, on the x axis it was loaded for
+    # (load_training_curves); None when the run has no episodes.csv
     train: tuple[np.ndarray, np.ndarray] | None = None
 
     @property
@@ -394,11 +407,13 @@ class Run:
         env_id = env.get("id") if isinstance(env, dict) else None
         return str(env_id or (self.summary or {}).get("env") or "?")
 
-    def curve(self, kind: str) -> tuple[np.ndarray, np.ndarray] | None:
-        """``(steps, returns)`` of the eval or train curve; None when the run has none."""
+    def curve(self, kind: str, x: str = "steps") -> tuple[np.ndarray, np.ndarray] | None:
+        """``(x, returns)`` of the eval or train curve, ``x`` env steps or training episodes; None
+        when the run has none (for ``x=episodes``: an eval.csv without its episode column)."""
         if kind == "train":
             return self.train
-        return (self.steps, self.returns) if self.steps.size else None
+        xs = self.steps if x == "steps" else self.episodes
+        return (xs, self.returns) if xs.size else None
 
 
 @dataclass
@@ -463,9 +478,17 @@ def read_eval_curve(path: Path) -> tuple[np.ndarray, np.ndarray]:
     return _read_columns(path, "step", "return_mean")
 
 
-def read_episodes(path: Path) -> tuple[np.ndarray, np.ndarray] | None:
-    """``(step, return)`` of every training episode in a run's episodes.csv; None when there is none."""
-    return _read_columns(path, "step", "return") if path.is_file() else None
+def read_eval_episodes(path: Path) -> np.ndarray:
+    """The training episodes at each evaluation of a run's eval.csv (its ``episode`` column);
+    empty when the file has no such column (written before rlgrad recorded it) or no file."""
+    steps, episodes = _read_columns(path, "step", "episode")
+    return episodes if steps.size == read_eval_curve(path)[0].size else np.zeros(0)
+
+
+def read_episodes(path: Path, x: str = "steps") -> tuple[np.ndarray, np.ndarray] | None:
+    """``(step, return)`` of every training episode in a run's episodes.csv (``x=episodes``:
+    ``(episode, return)``); None when there is none."""
+    return _read_columns(path, "step" if x == "steps" else "episode", "return") if path.is_file() else None
 
 
 def _read_columns(path: Path, x: str, y: str) -> tuple[np.ndarray, np.ndarray]:
@@ -476,7 +499,7 @@ def _read_columns(path: Path, x: str, y: str) -> tuple[np.ndarray, np.ndarray]:
                 try:
                     x_value, y_value = float(row[x]), float(row[y])
                 except (KeyError, TypeError, ValueError):
-                    continue  # a torn last line of a killed run
+                    continue  # a torn last line of a killed run, or a column the file does not have
                 xs.append(x_value)
                 ys.append(y_value)
     return np.asarray(xs), np.asarray(ys)
@@ -515,14 +538,15 @@ def load_run(path: Path) -> Run:
         except (json.JSONDecodeError, OSError, AttributeError):
             summary, status = None, "unreadable"
     steps, returns = read_eval_curve(path / EVAL)
-    return Run(path, config, overrides, choices, summary, status, steps, returns)
+    return Run(path, config, overrides, choices, summary, status, steps, returns, read_eval_episodes(path / EVAL))
 
 
-def load_training_curves(runs: list[Run], window: int = TRAIN_WINDOW) -> None:
-    """Read and smooth the episodes.csv of every finished run (only curve=train needs them)."""
+def load_training_curves(runs: list[Run], window: int = TRAIN_WINDOW, x: str = "steps") -> None:
+    """Read and smooth the episodes.csv of every finished run (only curve=train needs them),
+    against env steps or (``x=episodes``) training episodes."""
     for run in runs:
         if run.finished:
-            episodes = read_episodes(run.path / EPISODES)
+            episodes = read_episodes(run.path / EPISODES, x)
             run.train = None if episodes is None else training_curve(*episodes, window=window)
 
 
@@ -540,8 +564,11 @@ def flatten(node, prefix: str = "") -> dict:
 
 
 def experiment_key(config: dict) -> str:
-    """What makes two runs the same experiment: the config without seed and the ignored keys."""
-    flat = {k: v for k, v in flatten(config).items() if k.split(".")[0] not in IGNORED_KEYS and not k.startswith("hydra.")}
+    """What makes two runs the same experiment: the config without seed and the ignored keys.
+    A key at null counts as absent: a run from before the key existed (``total_episodes``) is the
+    same experiment as a new run that leaves it at null."""
+    flat = {k: v for k, v in flatten(config).items()
+            if k.split(".")[0] not in IGNORED_KEYS and not k.startswith("hydra.") and v is not None}
     return json.dumps(flat, sort_keys=True, default=str)
 
 
@@ -718,19 +745,23 @@ def _pm(mean: float, std: float) -> str:
     return _num(mean) if math.isnan(std) else f"{_num(mean)} ± {_num(std)}"
 
 
-def display_rows(rows: list[dict]) -> tuple[list[str], list[list[str]]]:
-    """The human table (stdout and report.md): header and formatted cells."""
-    header = ["group", "runs", "final return", "final IQM", "best return", "best IQM", "solved",
-              "steps to solve", "s to solve", "steps/s", "not included"]
+def display_rows(rows: list[dict], x: str = "steps") -> tuple[list[str], list[list[str]]]:
+    """The human table (stdout and report.md): header and formatted cells. ``final length`` is
+    the final evaluation's mean episode length, beside its return; ``x=episodes`` counts the
+    training episodes to solve instead of the env steps."""
+    header = ["group", "runs", "final return", "final length", "final IQM", "best return", "best IQM", "solved",
+              f"{x} to solve", "s to solve", "steps/s", "not included"]
+    to_solve = "solve_steps_median" if x == "steps" else "solve_episodes_median"
     cells = []
     for r in rows:
         others = [f"{r[k]} {k}" for k in ("failed", "interrupted", "unfinished") if r[k]]
         cells.append([
             r["group"], f"{r['finished']}/{r['runs']}",
-            _pm(r["final_return_mean"], r["final_return_std"]), _num(r["final_return_iqm"]),
+            _pm(r["final_return_mean"], r["final_return_std"]), _num(r.get("final_length_mean", math.nan)),
+            _num(r["final_return_iqm"]),
             _pm(r["best_return_mean"], r["best_return_std"]), _num(r["best_return_iqm"]),
             "-" if r["solved"] is None else f"{r['solved']}/{r['stop_return_runs']}",
-            _num(r["solve_steps_median"], ",.0f"), _num(r["solve_seconds_median"]),
+            _num(r.get(to_solve, math.nan), ",.0f"), _num(r["solve_seconds_median"]),
             _num(r["sps_mean"], ",.0f"), ", ".join(others) or "-",
         ])
     return header, cells
@@ -784,11 +815,18 @@ def excluded_lines(groups: list[Group], root: Path | None) -> list[str]:
     return lines
 
 
-def no_curve_lines(groups: list[Group], root: Path | None) -> list[str]:
-    """curve=train: the finished runs left out of the plot because they have no episodes.csv."""
+def no_curve_lines(groups: list[Group], root: Path | None, kind: str = "train", x: str = "steps") -> list[str]:
+    """The finished runs left out of the plot for want of its data: curve=train, a run without
+    episodes.csv; x=episodes, a run whose eval.csv has no episode column (from an older rlgrad)."""
     several_envs = len(sections(groups)) > 1
-    return [f"{_relative(run.path, root)} [{_label(group, several_envs)}, seed {run.seed}]: no {EPISODES}"
-            for group in groups for run in group.finished if run.train is None]
+    if kind == "train":
+        missing, why = [r for g in groups for r in g.finished if r.train is None], f"no {EPISODES}"
+    else:
+        missing = [r for g in groups for r in g.finished if r.steps.size and r.curve(kind, x) is None]
+        why = f"no episode column in {EVAL} (written before rlgrad recorded it): plot it with x=steps"
+    group_of = {id(r): g for g in groups for r in g.runs}
+    return [f"{_relative(run.path, root)} [{_label(group_of[id(run)], several_envs)}, seed {run.seed}]: {why}"
+            for run in missing]
 
 
 def write_csv(rows: list[dict], path: Path) -> None:
@@ -800,10 +838,10 @@ def write_csv(rows: list[dict], path: Path) -> None:
 
 
 # ---- the plot ----------------------------------------------------------------------------------
-def group_curves(group: Group, grid: np.ndarray, kind: str = "eval") -> np.ndarray:
-    """``[finished runs with a curve, len(grid)]`` returns of the ``kind`` curve on ``grid``."""
+def group_curves(group: Group, grid: np.ndarray, kind: str = "eval", x: str = "steps") -> np.ndarray:
+    """``[finished runs with a curve, len(grid)]`` returns of the ``kind`` curve on ``grid`` (of ``x``)."""
     rows = [interpolate_curve(*curve, grid, hold_last=r.status == "solved")
-            for r in group.finished if (curve := r.curve(kind)) is not None and curve[0].size]
+            for r in group.finished if (curve := r.curve(kind, x)) is not None and curve[0].size]
     return np.vstack(rows) if rows else np.zeros((0, grid.size))
 
 
@@ -829,13 +867,13 @@ LEGEND_INSIDE = 5  # entries that fit inside a panel; more go below it, in two c
 LEGEND_WIDTH = 38  # characters per legend line: a longer group name is wrapped
 
 
-def _draw_panel(ax, env: str, groups: list[Group], kind: str, color_of: dict) -> None:
+def _draw_panel(ax, env: str, groups: list[Group], kind: str, color_of: dict, x: str = "steps") -> None:
     from matplotlib.ticker import FuncFormatter
 
-    curves = [c for g in groups for r in g.finished if (c := r.curve(kind)) is not None and c[0].size]
+    curves = [c for g in groups for r in g.finished if (c := r.curve(kind, x)) is not None and c[0].size]
     grid = common_grid(curves)
     for group in groups:
-        samples = group_curves(group, grid, kind)
+        samples = group_curves(group, grid, kind, x)
         if samples.shape[0] == 0:
             continue
         color = color_of[group.name]
@@ -852,7 +890,7 @@ def _draw_panel(ax, env: str, groups: list[Group], kind: str, color_of: dict) ->
         stop = stops.pop()
         ax.axhline(stop, color="gray", linestyle="--", linewidth=1, label=f"stop_return = {stop:g}")
     ax.set_title(env, fontsize=11)
-    ax.set_xlabel("environment steps")
+    ax.set_xlabel("environment steps" if x == "steps" else "training episodes")
     ax.set_ylabel("evaluation return (mean over episodes)" if kind == "eval"
                   else f"training return (rolling mean of {TRAIN_WINDOW} episodes)")
     ax.grid(True, alpha=0.3)
@@ -871,8 +909,9 @@ def _legend_lines(groups: list[Group]) -> int:
     return sum(sorted(lines, reverse=True)[: math.ceil(len(lines) / 2)])  # two columns, at most
 
 
-def plot_learning_curves(groups: list[Group], path: Path, kind: str = "eval") -> bool:
-    """Write the learning-curve PNG, one panel per env; False when there is no curve to draw."""
+def plot_learning_curves(groups: list[Group], path: Path, kind: str = "eval", x: str = "steps") -> bool:
+    """Write the learning-curve PNG, one panel per env, against ``x`` (env steps or training
+    episodes); False when there is no curve to draw."""
     try:
         import matplotlib
     except ImportError:
@@ -882,7 +921,7 @@ def plot_learning_curves(groups: list[Group], path: Path, kind: str = "eval") ->
     from matplotlib.figure import Figure
 
     panels = [(env, members) for env, members in sections(groups)
-              if any(r.curve(kind) is not None and r.curve(kind)[0].size for g in members for r in g.finished)]
+              if any(r.curve(kind, x) is not None and r.curve(kind, x)[0].size for g in members for r in g.finished)]
     if not panels:
         return False
     rows, columns = panel_layout(len(panels))
@@ -897,7 +936,7 @@ def plot_learning_curves(groups: list[Group], path: Path, kind: str = "eval") ->
         order = names if len(names) <= 10 else [g.name for g in members]
         colors = matplotlib.colormaps["tab10" if len(order) <= 10 else "tab20"]
         color_of = {name: colors(j % colors.N) for j, name in enumerate(order)}
-        _draw_panel(fig.add_subplot(rows, columns, i + 1), env, members, kind, color_of)
+        _draw_panel(fig.add_subplot(rows, columns, i + 1), env, members, kind, color_of, x)
     what = ("Evaluation return" if kind == "eval"
             else f"Training return (each run: rolling mean over {TRAIN_WINDOW} episodes)")
     fig.suptitle(f"{what}: mean over seeds, shaded: {CONFIDENCE:.0%} bootstrap CI of the mean", fontsize=11)
@@ -949,6 +988,9 @@ def report_command(args: list[str], debug: bool) -> dict:
     kind = options.get("curve", "eval")
     if kind not in CURVES:
         raise UserError(f"curve={kind} is not a curve: choose {' or '.join(CURVES)}")
+    x = options.get("x", "steps")
+    if x not in AXES:
+        raise UserError(f"x={x} is not an axis: choose {' or '.join(AXES)} (for example x=episodes)")
     baseline = options.get("baseline")
     groups, rows = build_report(paths, baseline)
     out = Path(options["out"]) if "out" in options else Path(paths[0])
@@ -970,7 +1012,7 @@ def report_command(args: list[str], debug: bool) -> dict:
     md = [f"# rlgrad report\n\n{counts}" + (f" (under `{root}`)" if root else "") + ".\n"]
     for env, members in envs:
         env_rows = [r for g, r in zip(groups, rows, strict=True) if g.env == env]
-        header, cells = display_rows(env_rows)
+        header, cells = display_rows(env_rows, x)
         env_runs = sum(len(g.runs) for g in members)
         title = f"{env}: {_plural(env_runs, 'run')} in {_plural(len(members), 'group')}"
         print(f"\n{title}")
@@ -989,19 +1031,24 @@ def report_command(args: list[str], debug: bool) -> dict:
     write_csv(rows, files["csv"])
     left_out = []
     if options.get("plot", True) and kind == "train":
-        load_training_curves([r for g in groups for r in g.runs])
-        left_out = no_curve_lines(groups, root)
+        load_training_curves([r for g in groups for r in g.runs], x=x)
+    if options.get("plot", True) and (kind == "train" or x == "episodes"):
+        left_out = no_curve_lines(groups, root, kind, x)
         if left_out:
-            print(f"\nleft out of the training-return plot (no {EPISODES}):")
+            what = f"no {EPISODES}" if kind == "train" else f"no episode column in {EVAL}"
+            print(f"\nleft out of the {'training' if kind == 'train' else 'evaluation'}-return plot ({what}):")
             print("\n".join(f"  {line}" for line in left_out))
-    plotted = options.get("plot", True) and plot_learning_curves(groups, files["plot"], kind)
+    plotted = options.get("plot", True) and plot_learning_curves(groups, files["plot"], kind, x)
     if not plotted:
         files.pop("plot")
         if options.get("plot", True):
             print(f"\nno learning curves: no finished run has an {EVAL if kind == 'eval' else EPISODES}")
     md += ["Returns: mean ± sample std over seeds and IQM (interquartile mean) of the finished runs' "
-           "final and best evaluation returns; *solved*: of the runs that had a `stop_return`, those that "
-           "reached it (`-`: no run had one), with the median env steps and wall seconds they needed.\n"]
+           "final and best evaluation returns; *final length*: the mean episode length of the final evaluation "
+           "(a final return far below the best, with every episode at the env's time limit, is a policy that "
+           "stalls: a lander hovering instead of landing); *solved*: of the runs that had a `stop_return`, those "
+           f"that reached it (`-`: no run had one), with the median {'env steps' if x == 'steps' else 'training episodes'} "
+           "and wall seconds they needed.\n"]
     if baseline is not None:
         md += [f"Comparisons with the baseline: the probability that a random seed of the group beats a random "
                f"seed of the baseline on final evaluation return (`P(X > Y)`, ties counting 1/2, as in rliable) "
@@ -1013,9 +1060,11 @@ def report_command(args: list[str], debug: bool) -> dict:
     if plotted:
         what = ("evaluation return" if kind == "eval"
                 else f"training return, rolling mean over {TRAIN_WINDOW} episodes per run")
-        md += [f"## Learning curves ({what})\n", "![learning curves](learning_curves.png)\n"]
+        against = "training episodes" if x == "episodes" else "env steps"
+        md += [f"## Learning curves ({what}, against {against})\n", "![learning curves](learning_curves.png)\n"]
         if left_out:
-            md += [f"Left out (no `{EPISODES}`):\n", *(f"- `{line}`" for line in left_out), ""]
+            what = f"no `{EPISODES}`" if kind == "train" else f"no episode column in `{EVAL}`"
+            md += [f"Left out ({what}):\n", *(f"- `{line}`" for line in left_out), ""]
     files["markdown"].write_text("\n".join(md))
     print("\nwrote " + ", ".join(str(p) for p in files.values()))
     return {"groups": groups, "rows": rows, "files": files}

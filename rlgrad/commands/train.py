@@ -35,6 +35,7 @@ from rlgrad.errors import (
     fail,
 )
 from rlgrad.parallel import torchrun
+from rlgrad.sinks import SINK_NAMES
 
 HYDRA_FLAGS = {"-h", "--help", "--hydra-help", "--version", "-c", "--cfg", "--resolve", "-p", "--package",
                "-r", "--run", "-m", "--multirun", "-sc", "--shell-completion", "-cp", "--config-path",
@@ -188,7 +189,7 @@ def _run_job(cfg: DictConfig):
         return _train_job(cfg, run_dir)
     except UserError:
         if not run_dir.exists():  # removed as never started: so are the folders Hydra made for it alone
-            rundir.remove_empty_parents(run_dir, Path.cwd())
+            rundir.remove_empty_parents(run_dir, launch_dir())
         raise
 
 
@@ -214,7 +215,7 @@ def _train_job(cfg: DictConfig, run_dir: Path):
     if config.trial_seeds > 1:
         return run_trial(config, run_dir)
     summary = train(config, run_dir, resume_payload=payload)
-    print_outcome(summary, run_dir)
+    print_outcome(summary, run_dir, config)
     return summary if config.optimized_metric is None else objective(summary, config)
 
 
@@ -253,7 +254,7 @@ def run_trial(config, trial_dir: Path):
             failures.append(exc)
             summaries[seed] = rundir.read_summary(seed_dir) or {"status": "failed"}
             continue
-        print_outcome(summaries[seed], seed_dir)
+        print_outcome(summaries[seed], seed_dir, seed_config)
     record = {"seeds": seeds, "statuses": [s["status"] for s in summaries.values()]}
     if config.optimized_metric is not None and not failures:
         values = [objective(s, config) for s in summaries.values()]
@@ -274,21 +275,46 @@ def write_trial_record(trial_dir: Path, record: dict) -> None:
     atomic_write(trial_dir / rundir.TRIAL, lambda f: f.write(text.encode()))
 
 
+def launch_dir() -> Path:
+    """The directory the command was started in: Hydra's ``runtime.cwd`` inside a job (with
+    ``hydra.job.chdir=true`` the job's working directory is its run directory), else the working directory."""
+    from hydra.core.hydra_config import HydraConfig
+
+    if HydraConfig.initialized():
+        return Path(HydraConfig.get().runtime.cwd)
+    return Path.cwd()
+
+
 def shown_path(path: Path) -> Path:
-    """A path as a user should see it: relative to the working directory when inside it."""
+    """A path as a user should see it: relative to the directory the command was started in when
+    inside it (a path the user can paste where they typed the command), as given otherwise."""
     with contextlib.suppress(ValueError, OSError):
-        return Path(path).resolve().relative_to(Path.cwd().resolve())
+        return Path(path).resolve().relative_to(launch_dir().resolve())
     return Path(path)
 
 
-def print_outcome(summary: dict, run_dir: Path) -> None:
+def print_outcome(summary: dict, run_dir: Path, config) -> None:
+    """The run's last lines: where it is, how it ended, and only the files it wrote."""
     ret, std = summary["final_eval_return"], summary["final_eval_std"]
-    run_dir = shown_path(run_dir)
+    shown = shown_path(run_dir)
     outcome = f"{summary['status']}"
     if summary["solved_at_step"] is not None:
         outcome += f" at step {summary['solved_at_step']:,} ({summary['solved_at_seconds']:.1f} s)"
-    print(f"run directory: {run_dir}")
+    print(f"run directory: {shown}")
     if ret is not None:
-        print(f"final evaluation return: {ret:.2f} ± {std:.2f}  [{outcome}; {summary['env_steps']:,} steps, "
+        # A return far below the best often means episodes run to the time limit: say how long they were.
+        length = summary.get("final_eval_length")
+        print(f"final evaluation return: {ret:.2f} ± {std:.2f}"
+              + (f", mean episode length {length:.1f}" if length is not None else "")
+              + f"  [{outcome}; {summary['env_steps']:,} steps, {summary['episodes']:,} episodes, "
               f"{summary['wall_seconds']:.1f} s]")
-    print(f"tensorboard --logdir {run_dir / 'tb'}")
+        best = summary.get("best_eval_return")
+        if best is not None and best > ret:
+            print(f"best evaluation return: {best:.2f} (checkpoints/best.pt, what rlgrad eval loads)")
+    if (Path(run_dir) / rundir.TENSORBOARD).is_dir():
+        print(f"tensorboard --logdir {shown / rundir.TENSORBOARD}")
+    if not config.logger.csv:
+        chosen = [name for name in SINK_NAMES if getattr(config.logger, name)]
+        print(f"no {rundir.METRICS}, {rundir.EVAL} or {rundir.EPISODES}: logger=[{','.join(chosen)}] leaves out csv, "
+              f"so rlgrad report has no learning curves of this run; keep them with "
+              f"logger=[{','.join(['csv', *chosen])}]")

@@ -34,3 +34,18 @@ hydra:
         rlgrad train -m algo=a2c,nstep seed=0,1,2
     footer: |
       See README.md for every key.
+    # Hydra's own template lists every group it finds, internal ones too (schema/algo, tuned):
+    # this one lists the groups a user chooses from (rlgrad/config.py GROUPS).
+    template: |
+      ${hydra.help.header}
+      == Configuration groups ==
+      Compose your configuration from those groups (group=option)
+
+      ${rlgrad.config_groups:}
+
+      == Config ==
+      Override anything in the config (foo.bar=value)
+
+      $CONFIG
+
+      ${hydra.help.footer}

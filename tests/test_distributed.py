@@ -21,7 +21,7 @@ import torch
 import torch.distributed as dist
 import torch.multiprocessing as mp
 
-from conftest import ROOT, SMOKE, compose_config, learning_rows
+from conftest import ROOT, SMOKE, compose_config, learning_rows, read_csv
 from rlgrad import checkpoint
 from rlgrad.algos.actor_critic import ActorCritic
 from rlgrad.build import Agent, build_agent, build_optimizer, build_policy, seed_everything
@@ -585,6 +585,21 @@ def test_every_algorithm_runs_in_every_layout(tmp_path, algo, mode):
                                    "eval.every_steps=0", "eval.episodes=2"), tmp_path)
     assert summary["status"] == "completed" and summary["workers"] == 2 and summary["env_steps"] >= 600
     assert summary["algo"] == algo and summary["episodes"] > 0
+
+
+def test_an_episode_budget_counts_the_episodes_of_every_worker(tmp_path):
+    budget = (*SMOKE, "algo=reinforce", "total_steps=1000000", "eval.every_steps=0", "eval.episodes=2",
+              "checkpoint.every_steps=0")
+    # Sync: an update brings 2 workers x 2 envs; of the last, 1 episode is left: worker 0's alone
+    # (worker 1 collects none and adds a zero gradient), so the run ends on exactly 5.
+    summary = train(compose_config(*budget, "parallel=sync", "total_episodes=5"), tmp_path / "sync")
+    assert summary["status"] == "completed" and summary["episodes"] == 5
+    workers = [int(r["worker"]) for r in read_csv(tmp_path / "sync" / "episodes.csv")]
+    assert workers == [0, 0, 1, 1, 0]
+    # Async: the global counter; workers updating at once may pass the budget by their last updates.
+    summary = train(compose_config(*budget, "parallel=async", "total_episodes=6"), tmp_path / "async")
+    assert summary["status"] == "completed" and 6 <= summary["episodes"] <= 6 + 2  # 1 update of the other worker
+    assert summary["env_steps"] < 1000000
 
 
 # ---- learning -------------------------------------------------------------------------------------

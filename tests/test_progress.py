@@ -39,3 +39,14 @@ def test_the_bar_shows_the_latest_evaluation(tmp_path, capsys):
     evals = [float(m.group(1)) for f in frames if (m := re.search(r"eval (-?[\d.]+)", f))]
     assert evals and evals[-1] == pytest.approx(round(summary["final_eval_return"], 1))
     assert all(len(f.rstrip("\n")) <= 200 for f in frames)
+
+
+def test_with_an_episode_budget_the_bar_counts_episodes_against_it():
+    from rlgrad.progress import Progress
+
+    fields = progress_fields(step=1_000, total=500_000, episodes=100, recent_return=20.0, sps=1000.0,
+                             eval_return=None, elapsed=10.0, total_episodes=500, episodes_per_second=10.0)
+    assert fields["episodes"] == "ep 100/500"
+    assert fields["remaining"] == "ETA 0:00:40"  # 400 episodes at 10/s, before 499,000 steps at 1,000/s
+    progress = Progress(500_000, mode="none", total_episodes=500)
+    assert progress.fraction(1_000, 250) == 0.5 and Progress(500_000, mode="none").fraction(1_000, 250) == 0.002

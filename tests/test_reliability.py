@@ -77,6 +77,46 @@ def test_resume_refuses_experiment_changes_and_allows_budget(tmp_path, capsys):
     assert len(list(tmp_path.iterdir())) == 1  # no second run directory was made
 
 
+# REINFORCE on 2 envs (rounds of 2 episodes) with an odd episode budget: its last update keeps 1 of 2.
+EPISODE_RUN = ("algo=reinforce", "experiment=smoke", "progress=none", "total_steps=1000000", "total_episodes=41",
+               "checkpoint.every_steps=200", "checkpoint.keep=10", "log_every_steps=100", "eval.every_steps=300",
+               "seed=5")
+
+
+def test_an_episode_budget_resumes_exactly(tmp_path, capsys):
+    full = tmp_path / "full"
+    summary = train(compose_config(*EPISODE_RUN), full)
+    assert summary["episodes"] == 41
+    periodic = sorted((full / "checkpoints").glob("step_*.pt"), key=lambda p: int(p.stem[5:]))
+    assert len(periodic) >= 2
+    stopped = tmp_path / "stopped"  # the same run, as if stopped at its first periodic checkpoint
+    shutil.copytree(full, stopped)
+    shutil.copy(periodic[0], stopped / "checkpoints" / "last.pt")
+    assert checkpoint.load(stopped / "checkpoints" / "last.pt")["counters"]["episodes"] < 41
+    result = run_main(capsys, "train", f"resume={stopped}")
+    assert result.returncode == 0, result.stderr
+    for name in ("metrics.csv", "episodes.csv", "eval.csv"):
+        assert learning_rows(stopped / name) == learning_rows(full / name), name
+    assert summary_of(stopped)["episodes"] == 41 and summary_of(stopped)["env_steps"] == summary["env_steps"]
+
+
+def test_a_raised_episode_budget_continues_as_the_longer_run(tmp_path, capsys):
+    common = [o for o in EPISODE_RUN if not o.startswith("total_episodes=")]
+    run_dir, reference = tmp_path / "run", tmp_path / "reference"
+    train(compose_config(*common, "total_episodes=20"), run_dir)
+    refused = run_main(capsys, "train", f"resume={run_dir}")
+    assert refused.returncode == 2
+    assert ("the run already has 20 of total_episodes=20; raise the budget, for example total_episodes=40"
+            in refused.stderr)
+    result = run_main(capsys, "train", f"resume={run_dir}", "total_episodes=30")
+    assert result.returncode == 0, result.stderr
+    train(compose_config(*common, "total_episodes=30"), reference)
+    assert summary_of(run_dir)["episodes"] == 30
+    # Every training episode as in the run that had 30 from the start (20 is whole rounds: the first
+    # run's last update was a full one). Its end added an evaluation and a metrics row of its own.
+    assert learning_rows(run_dir / "episodes.csv") == learning_rows(reference / "episodes.csv")
+
+
 def test_resume_of_a_run_whose_envs_were_not_saved_is_refused_or_says_so(tmp_path, capsys):
     pytest.importorskip("envpool")
     run_dir = tmp_path / "run"

@@ -22,6 +22,7 @@ from rlgrad.commands.report import (
     common_grid,
     compare,
     display_rows,
+    experiment_key,
     find_run_dirs,
     group_stats,
     interpolate_curve,
@@ -332,14 +333,16 @@ def test_solved_counts_only_runs_that_had_a_stop_return():
     assert (mixed["solved"], mixed["stop_return_runs"]) == (1, 2)
     rows = [{"group": g, "runs": 2, "finished": 2, "failed": 0, "interrupted": 0, "unfinished": 0, **stats}
             for g, stats in (("a", no_target), ("b", mixed))]
-    _, cells = display_rows(rows)
-    assert [row[6] for row in cells] == ["-", "1/2"]
+    header, cells = display_rows(rows)
+    assert [row[header.index("solved")] for row in cells] == ["-", "1/2"]
 
 
 # ---- synthesized run directories (no training) -------------------------------------------------
 def make_run(directory: Path, algo: str, seed: int, final: float, env: str = "CartPole-v1",
-             status: str = "completed", stop_return=None, episodes: bool = True, lr: float | None = None) -> Path:
-    """A run directory with the files the report reads, written by hand (``lr``: an override)."""
+             status: str = "completed", stop_return=None, episodes: bool = True, lr: float | None = None,
+             eval_episodes: bool = True) -> Path:
+    """A run directory with the files the report reads, written by hand (``lr``: an override;
+    ``eval_episodes=False``: an eval.csv from before its length_mean and episode columns)."""
     (directory / ".hydra").mkdir(parents=True)
     config = {"algo": {"name": algo, "lr": lr or 0.001}, "env": {"id": env, "name": env.split("-")[0].lower()},
               "seed": seed, "total_steps": 3000, "stop_return": stop_return}
@@ -350,10 +353,15 @@ def make_run(directory: Path, algo: str, seed: int, final: float, env: str = "Ca
     (directory / ".hydra" / "hydra.yaml").write_text(yaml.safe_dump({"hydra": {"runtime": {"choices": choices}}}))
     summary = {"status": status, "algo": algo, "env": env, "seed": seed, "env_steps": 3000,
                "final_eval_return": final, "best_eval_return": final, "stop_return": stop_return,
-               "solved_at_step": None, "solved_at_seconds": None, "sps": 1000.0}
+               "solved_at_step": None, "solved_at_seconds": None, "sps": 1000.0, "final_eval_length": final / 2}
     (directory / "summary.json").write_text(json.dumps(summary))
-    (directory / "eval.csv").write_text("step,return_mean,return_std,episodes\n"
-                                        f"1000,{final / 3},0,3\n2000,{final / 2},0,3\n3000,{final},0,3\n")
+    if eval_episodes:  # 10 training episodes by step 1000, 20 by 2000, 30 by 3000 (episodes.csv's)
+        (directory / "eval.csv").write_text("step,return_mean,return_std,episodes,length_mean,episode\n"
+                                            f"1000,{final / 3},0,3,1,10\n2000,{final / 2},0,3,1,20\n"
+                                            f"3000,{final},0,3,1,30\n")
+    else:
+        (directory / "eval.csv").write_text("step,return_mean,return_std,episodes\n"
+                                            f"1000,{final / 3},0,3\n2000,{final / 2},0,3\n3000,{final},0,3\n")
     if episodes:
         rows = [f"{100 * (i + 1)},{i + 1},{final * i / 30},10,0" for i in range(30)]
         (directory / EPISODES).write_text("step,episode,return,length,worker\n" + "\n".join(rows) + "\n")
@@ -535,3 +543,55 @@ def test_trial_directories_are_looked_into_for_their_seed_runs(sweep, tmp_path):
     groups, rows = build_report([trials])
     assert [(r["group"], r["runs"], r["finished"], r["seeds"]) for r in rows] == [
         ("algo=a2c", 2, 2, "0 1"), ("algo=nstep", 2, 2, "0 1")]
+
+
+def test_x_episodes_plots_against_training_episodes_and_counts_them_to_solve(three_algos, tmp_path, capsys):
+    make_run(three_algos / "old", "a2c", 9, 450.0, eval_episodes=False)  # eval.csv from before its episode column
+    solved = json.loads((three_algos / "1" / "summary.json").read_text())
+    solved |= {"status": "solved", "stop_return": 475.0, "solved_at_step": 2000, "solved_at_episode": 20,
+               "solved_at_seconds": 3.0}
+    (three_algos / "1" / "summary.json").write_text(json.dumps(solved))
+    out = tmp_path / "out"
+    result = report_command([str(three_algos), "x=episodes", f"out={out}"], debug=False)
+    stdout = capsys.readouterr().out
+    assert "episodes to solve" in stdout and "steps to solve" not in stdout
+    assert "left out of the evaluation-return plot (no episode column in eval.csv):" in stdout
+    assert "  old [algo=a2c, seed 9]: no episode column in eval.csv" in stdout
+    a2c = result["groups"][0]
+    new, old = a2c.runs[0], next(r for r in a2c.runs if r.path.name == "old")
+    assert new.curve("eval", "episodes")[0].tolist() == [10.0, 20.0, 30.0]
+    assert new.curve("eval", "steps")[0].tolist() == [1000.0, 2000.0, 3000.0]
+    assert old.curve("eval", "episodes") is None and old.curve("eval", "steps") is not None
+    row = next(r for r in read_csv(out / "report.csv") if r["group"] == "algo=a2c")
+    assert float(row["solve_episodes_median"]) == 20 and float(row["solve_steps_median"]) == 2000
+    assert (out / "learning_curves.png").is_file()
+    assert "against training episodes" in (out / "report.md").read_text()
+    # The training return: one point per episode, at its number.
+    result = report_command([str(three_algos), "x=episodes", "curve=train", f"out={out}"], debug=False)
+    assert result["groups"][0].runs[0].train[0].tolist() == [float(i) for i in range(1, 31)]
+
+
+def test_an_unknown_x_axis_is_a_one_line_error(three_algos, capsys):
+    result = run_main(capsys, "report", str(three_algos), "x=foo")
+    assert result.returncode == 2
+    assert result.stderr.strip() == "rlgrad: error: x=foo is not an axis: choose steps or episodes (for example x=episodes)"
+
+
+def test_the_table_shows_the_final_evaluation_length_beside_its_return(three_algos, tmp_path, capsys):
+    make_run(three_algos / "old", "a2c", 9, 450.0)
+    old = json.loads((three_algos / "old" / "summary.json").read_text())
+    del old["final_eval_length"]  # a run from before the summary had it: left out of the mean
+    (three_algos / "old" / "summary.json").write_text(json.dumps(old))
+    report_command([str(three_algos), f"out={tmp_path / 'out'}", "plot=false"], debug=False)
+    stdout = capsys.readouterr().out
+    rows = {r["group"]: r for r in read_csv(tmp_path / "out" / "report.csv")}
+    assert float(rows["algo=a2c"]["final_length_mean"]) == pytest.approx(statistics.mean(FINALS["a2c"]) / 2)
+    header = next(line for line in stdout.splitlines() if line.startswith("group "))
+    assert header.index("final return") < header.index("final length") < header.index("final IQM")
+    assert f"{statistics.mean(FINALS['reinforce']) / 2:.1f}" in stdout
+
+
+def test_a_key_at_null_is_the_same_experiment_as_a_key_a_run_does_not_have():
+    before = {"algo": {"name": "a2c"}, "env": {"id": "CartPole-v1"}, "seed": 0, "total_steps": 3000}
+    assert experiment_key(before) == experiment_key({**before, "total_episodes": None, "seed": 1})
+    assert experiment_key(before) != experiment_key({**before, "total_episodes": 500})

@@ -74,7 +74,8 @@ def test_cli_run_directory(tmp_path, capsys):
     rows = read_csv(run_dir / "metrics.csv")
     assert {"step", "episode", "episode_return", "episode_length", "policy_loss", "value_loss", "sps",
             "wall_seconds"} <= set(rows[0])
-    assert list(read_csv(run_dir / "eval.csv")[0]) == ["step", "return_mean", "return_std", "episodes"]
+    assert list(read_csv(run_dir / "eval.csv")[0]) == ["step", "return_mean", "return_std", "episodes", "length_mean",
+                                                       "episode"]
     assert list((run_dir / "tb").glob("events.out.tfevents.*"))
 
     summary = json.loads((run_dir / "summary.json").read_text())
@@ -135,5 +136,130 @@ def test_cli_help_lists_commands_and_groups():
     train_help = run_cli("train", "--help")
     assert train_help.returncode == 0
     assert all(group in train_help.stdout for group in ("algo:", "env:", "model:"))
+    # Only what a user chooses from: not the schema nodes, nor the tuned files the options pick themselves.
+    assert "schema/algo" not in train_help.stdout and "tuned:" not in train_help.stdout
+    assert "total_episodes: null" in train_help.stdout
     job = run_cli("train", "algo=reinforce", "--cfg", "job")
     assert job.returncode == 0 and "name: reinforce" in job.stdout
+
+
+# ---- total_episodes: a budget in training episodes ---------------------------------------------
+EPISODE_BUDGET = ("experiment=smoke", "progress=none", "total_steps=1000000", "eval.every_steps=0",
+                  "checkpoint.every_steps=0", "log_every_steps=1000")
+
+
+@pytest.mark.parametrize("extra, episodes", [
+    (("env.num_envs=1", "env.max_episode_steps=20"), 500),  # the book's REINFORCE: one episode per update
+    # Rounds of 3 episodes, 2 wanted per update: the last update keeps only the episodes left.
+    (("env.num_envs=3", "algo.episodes_per_update=2"), 7),
+], ids=["one-env", "rounds-of-3"])
+def test_total_episodes_ends_reinforce_after_exactly_that_many_training_episodes(tmp_path, extra, episodes):
+    summary = train(compose_config("algo=reinforce", *EPISODE_BUDGET, *extra, f"total_episodes={episodes}"), tmp_path)
+    assert summary["status"] == "completed" and summary["episodes"] == episodes
+    rows = read_csv(tmp_path / "episodes.csv")
+    assert [int(r["episode"]) for r in rows] == list(range(1, episodes + 1))
+    assert summary["env_steps"] == sum(int(r["length"]) for r in rows) < 1000000  # the dropped episodes not counted
+    assert int(read_csv(tmp_path / "metrics.csv")[-1]["episode"]) == episodes
+    assert int(read_csv(tmp_path / "eval.csv")[-1]["episode"]) == episodes  # the final evaluation's
+
+
+def test_total_episodes_ends_an_a2c_run_after_the_update_that_reaches_it(tmp_path):
+    summary = train(compose_config("algo=a2c", *EPISODE_BUDGET, "total_episodes=20"), tmp_path)
+    assert summary["status"] == "completed" and summary["episodes"] >= 20
+    rows = read_csv(tmp_path / "episodes.csv")
+    last_update = summary["env_steps"]
+    assert sum(int(r["step"]) < last_update for r in rows) < 20 <= len(rows)  # the update before had fewer
+
+
+def test_total_steps_still_ends_a_run_with_an_episode_budget_left(tmp_path):
+    summary = train(compose_config("algo=reinforce", *TINY, "total_episodes=100000"), tmp_path)
+    assert summary["status"] == "completed" and 300 <= summary["env_steps"] and summary["episodes"] < 100000
+
+
+@pytest.mark.parametrize("value", ["0", "-3"])
+def test_a_total_episodes_below_one_is_a_one_line_error(value, capsys):
+    result = run_main(capsys, "train", "experiment=smoke", f"total_episodes={value}")
+    assert result.returncode == 2
+    assert result.stderr.strip() == (f"rlgrad: error: total_episodes={value} is invalid: it must be >= 1 (a budget in "
+                                     "training episodes, for example total_episodes=500), or null for none")
+
+
+def test_eval_csv_and_summary_hold_the_evaluation_episode_length(tmp_path):
+    summary = train(compose_config("experiment=smoke", "progress=none"), tmp_path)
+    rows = read_csv(tmp_path / "eval.csv")
+    assert list(rows[0]) == ["step", "return_mean", "return_std", "episodes", "length_mean", "episode"]
+    for row in rows:  # CartPole pays 1 per step: the mean length is the mean return
+        assert float(row["length_mean"]) == pytest.approx(float(row["return_mean"]))
+    episodes = read_csv(tmp_path / "episodes.csv")
+    assert [int(r["episode"]) for r in rows] == [sum(int(e["step"]) <= int(r["step"]) for e in episodes) for r in rows]
+    assert summary["final_eval_length"] == pytest.approx(float(rows[-1]["length_mean"]))
+
+
+# ---- what the CLI prints at the end of a run ------------------------------------------------------
+def test_the_outcome_names_only_files_the_run_wrote(tmp_path, capsys):
+    run_dir = tmp_path / "run"
+    result = run_main(capsys, "train", "experiment=smoke", "progress=none", "logger=[csv]", f"hydra.run.dir={run_dir}")
+    assert result.returncode == 0, result.stderr
+    assert not (run_dir / "tb").exists() and "tensorboard" not in result.stdout
+    summary = json.loads((run_dir / "summary.json").read_text())
+    assert (f"final evaluation return: {summary['final_eval_return']:.2f} ± {summary['final_eval_std']:.2f}, "
+            f"mean episode length {summary['final_eval_length']:.1f}  [completed; {summary['env_steps']:,} steps, "
+            f"{summary['episodes']:,} episodes, ") in result.stdout
+    assert "no metrics.csv" not in result.stdout
+
+
+def test_an_outcome_without_csv_says_what_rlgrad_report_will_miss(tmp_path, capsys):
+    run_dir = tmp_path / "run"
+    result = run_main(capsys, "train", "experiment=smoke", "progress=none", "logger=[tensorboard]",
+                      f"hydra.run.dir={run_dir}")
+    assert result.returncode == 0, result.stderr
+    assert not (run_dir / "metrics.csv").exists()
+    assert ("no metrics.csv, eval.csv or episodes.csv: logger=[tensorboard] leaves out csv, so rlgrad report has no "
+            "learning curves of this run; keep them with logger=[csv,tensorboard]") in result.stdout
+    assert f"tensorboard --logdir {run_dir / 'tb'}" in result.stdout
+
+
+def test_the_outcome_shows_paths_from_where_the_command_started_under_hydra_job_chdir(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    result = run_main(capsys, "train", "experiment=smoke", "progress=none", "hydra.job.chdir=true",
+                      "hydra.run.dir=outputs/run")
+    assert result.returncode == 0, result.stderr
+    assert "run directory: outputs/run\n" in result.stdout
+    assert "tensorboard --logdir outputs/run/tb\n" in result.stdout
+    assert (tmp_path / "outputs" / "run" / "tb").is_dir()
+
+
+def test_the_outcome_points_at_the_best_checkpoint_when_the_final_return_is_below_it(tmp_path, capsys):
+    from rlgrad.commands.train import print_outcome
+    from rlgrad.config import load_config
+
+    summary = {"status": "completed", "final_eval_return": -87.9, "final_eval_std": 20.0, "final_eval_length": 1000.0,
+               "best_eval_return": 17.8, "solved_at_step": None, "env_steps": 100000, "episodes": 412,
+               "wall_seconds": 60.0}
+    print_outcome(summary, tmp_path, load_config({"algo": {"name": "a2c"}}))
+    out = capsys.readouterr().out
+    assert "final evaluation return: -87.90 ± 20.00, mean episode length 1000.0  [completed; 100,000 steps, " in out
+    assert "best evaluation return: 17.80 (checkpoints/best.pt, what rlgrad eval loads)" in out
+
+
+def test_the_readme_shows_the_ending_that_make_train_prints(tmp_path, capsys, monkeypatch):
+    """README's sample ending of ``make train`` is what the CLI prints for those numbers."""
+    from conftest import ROOT
+    from rlgrad.commands.train import print_outcome
+    from rlgrad.config import load_config
+
+    readme = (ROOT / "README.md").read_text()
+    lines = readme.split("`make train` shows a progress bar", 1)[1].split("```\n", 2)[1].splitlines()
+    match = re.fullmatch(r"final evaluation return: ([\d.]+) ± ([\d.]+), mean episode length ([\d.]+)  "
+                         r"\[solved at step ([\d,]+) \(([\d.]+) s\); ([\d,]+) steps, ([\d,]+) episodes, ([\d.]+) s\]",
+                         lines[1])
+    assert match, lines[1]
+    ret, std, length, solved_at, solved_s, steps, episodes, wall = (float(g.replace(",", "")) for g in match.groups())
+    run_dir = lines[0].removeprefix("run directory: ")
+    (tmp_path / run_dir / "tb").mkdir(parents=True)
+    monkeypatch.chdir(tmp_path)
+    summary = {"status": "solved", "final_eval_return": ret, "final_eval_std": std, "final_eval_length": length,
+               "best_eval_return": ret, "solved_at_step": int(solved_at), "solved_at_seconds": solved_s,
+               "env_steps": int(steps), "episodes": int(episodes), "wall_seconds": wall}
+    print_outcome(summary, tmp_path / run_dir, load_config({"algo": {"name": "a2c"}}))  # make train's loggers
+    assert capsys.readouterr().out.splitlines() == lines

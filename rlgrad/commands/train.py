@@ -276,13 +276,16 @@ def write_trial_record(trial_dir: Path, record: dict) -> None:
 
 
 def launch_dir() -> Path:
-    """The directory the command was started in: Hydra's ``runtime.cwd`` inside a job (with
-    ``hydra.job.chdir=true`` the job's working directory is its run directory), else the working directory."""
+    """The directory the command was started in: the working directory, unless Hydra has moved
+    the job into its run directory (``hydra.job.chdir=true``): then Hydra's ``runtime.cwd``."""
     from hydra.core.hydra_config import HydraConfig
 
+    cwd = Path.cwd().resolve()
     if HydraConfig.initialized():
-        return Path(HydraConfig.get().runtime.cwd)
-    return Path.cwd()
+        runtime = HydraConfig.get().runtime
+        if runtime.output_dir and Path(runtime.output_dir).resolve() == cwd:
+            return Path(runtime.cwd)
+    return cwd
 
 
 def shown_path(path: Path) -> Path:

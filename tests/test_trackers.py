@@ -47,7 +47,8 @@ def resumed_copy(run_dir: Path, tmp_path: Path) -> Path:
 
 def noise(result) -> list[str]:
     """The lines of a CLI run besides its own outcome lines: what a tracker printed."""
-    outcome = ("resuming ", "run directory:", "final evaluation return:", "tensorboard --logdir")
+    outcome = ("resuming ", "run directory:", "final evaluation return:", "best evaluation return:",
+               "tensorboard --logdir", "no metrics.csv")
     return [line for line in (result.stdout + result.stderr).splitlines() if not line.startswith(outcome)]
 
 

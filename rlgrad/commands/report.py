@@ -820,13 +820,17 @@ def no_curve_lines(groups: list[Group], root: Path | None, kind: str = "train", 
     episodes.csv; x=episodes, a run whose eval.csv has no episode column (from an older rlgrad)."""
     several_envs = len(sections(groups)) > 1
     if kind == "train":
-        missing, why = [r for g in groups for r in g.finished if r.train is None], f"no {EPISODES}"
+        why = f"no {EPISODES}"
+
+        def missing(run: Run) -> bool:
+            return run.train is None
     else:
-        missing = [r for g in groups for r in g.finished if r.steps.size and r.curve(kind, x) is None]
         why = f"no episode column in {EVAL} (written before rlgrad recorded it): plot it with x=steps"
-    group_of = {id(r): g for g in groups for r in g.runs}
-    return [f"{_relative(run.path, root)} [{_label(group_of[id(run)], several_envs)}, seed {run.seed}]: {why}"
-            for run in missing]
+
+        def missing(run: Run) -> bool:
+            return bool(run.steps.size) and run.curve(kind, x) is None
+    return [f"{_relative(run.path, root)} [{_label(group, several_envs)}, seed {run.seed}]: {why}"
+            for group in groups for run in group.finished if missing(run)]
 
 
 def write_csv(rows: list[dict], path: Path) -> None:

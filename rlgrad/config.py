@@ -192,6 +192,7 @@ class TrainConfig:
     checkpoint: CheckpointConfig = field(default_factory=CheckpointConfig)
     seed: int = 0  # seeds python, numpy, torch and the envs (0 is a valid seed)
     total_steps: int = 500_000  # budget in env steps (all workers together)
+    total_episodes: int | None = None  # budget in training episodes (all workers together); null: none
     stop_return: Any = None  # a number, "solved" (env.solved) or null (never stop early)
     log_every_steps: int = 2000  # env steps between rows of metrics.csv
     torch_threads: int = 1  # small nets run fastest on one thread; also keeps sweeps from oversubscribing
@@ -260,6 +261,8 @@ def register_schema() -> None:
     store.store(name="train_schema", node=TrainConfig)
     if not OmegaConf.has_resolver("rlgrad.env_name"):  # the run directory's name: hydra.run.dir
         OmegaConf.register_new_resolver("rlgrad.env_name", lambda name, env_id: name or env_slug(env_id))
+    if not OmegaConf.has_resolver("rlgrad.config_groups"):  # rlgrad train --help: hydra.help.template
+        OmegaConf.register_new_resolver("rlgrad.config_groups", lambda: config_groups_help())
     for name, schema in ALGO_SCHEMA_NODES.items():
         store.store(group="schema/algo", name=name, node=schema)
 
@@ -271,6 +274,13 @@ register_schema()
 def group_options(group: str) -> list[str]:
     """The options of a config group: the YAML files in its directory."""
     return sorted(p.stem for p in (CONFIG_DIR / group).glob("*.yaml"))
+
+
+def config_groups_help() -> str:
+    """``group: option, option, ...`` per line for the groups a user chooses from (:data:`GROUPS`):
+    ``rlgrad train --help`` lists these, not the internal ones (``schema/algo``, the ``tuned``
+    files that the algo and env options pick by themselves)."""
+    return "\n".join(f"{group}: {', '.join(group_options(group))}" for group in sorted(GROUPS))
 
 
 def compose_config(*overrides: str) -> DictConfig:
@@ -526,6 +536,9 @@ def check_values(config: TrainConfig) -> None:
          "a list of positive widths")
     need(model.obs_clip > 0, "model.obs_clip", model.obs_clip, "> 0")
     need(config.total_steps >= 1, "total_steps", config.total_steps, ">= 1 (a budget in env steps)")
+    if config.total_episodes is not None:
+        need(config.total_episodes >= 1, "total_episodes", config.total_episodes,
+             ">= 1 (a budget in training episodes, for example total_episodes=500), or null for none")
     need(config.seed >= 0, "seed", config.seed, ">= 0")
     need(config.trial_seeds >= 1, "trial_seeds", config.trial_seeds, ">= 1 (seeds each sweep job runs)")
     if config.trial_seeds > 1 and config.resume:

@@ -10,7 +10,7 @@ import torch
 
 from conftest import SMOKE, compose_config, read_csv, run_cli, run_main, summary_of
 from rlgrad.errors import ConfigError, exit_code
-from rlgrad.sinks import scalar_tags
+from rlgrad.sinks import eval_tags, scalar_tags
 from rlgrad.train import train
 
 # Periodic checkpoints to resume from; the resumed run raises the budget, so it has steps to add.
@@ -30,7 +30,7 @@ def points(run_dir: Path) -> dict[str, list[int]]:
         for tag in scalar_tags(numbers):
             tags.setdefault(tag, []).append(int(numbers["step"]))
     for row in read_csv(run_dir / "eval.csv"):
-        for tag in ("eval/return_mean", "eval/return_std"):
+        for tag in eval_tags({k: float(v) for k, v in row.items() if v != ""}):
             tags.setdefault(tag, []).append(int(row["step"]))
     return tags
 

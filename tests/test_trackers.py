@@ -1,6 +1,7 @@
 """MLflow and W&B sinks with the real libraries, offline: what they log, resume into the same
 tracker run without a step twice, and how a tracker that cannot start or is not installed fails."""
 
+import re
 import shutil
 import sys
 from pathlib import Path
@@ -89,7 +90,7 @@ def test_mlflow_logs_the_run_and_resume_continues_it(mlflow_db, mlflow_env, tmp_
     summary = train(compose_config(*RUN, "logger=[csv,mlflow]", f"mlflow.tracking_uri={mlflow_db}",
                                    "mlflow.experiment=logs"), run_dir)
     (run,) = client.search_runs([client.get_experiment_by_name("logs").experiment_id])
-    assert run.info.run_name == "a2c-cartpole/2026-01-01_00-00-00-000001"
+    assert re.fullmatch(r"CartPole-v1__a2c__0__\d{4}-\d\d-\d\d_\d\d-\d\d-\d\d", run.info.run_name)  # what ran
     assert run.info.status == "FINISHED" and run.data.tags["rlgrad.status"] == "completed"
     assert saved_state(run_dir) == {"mlflow": {"run_id": run.info.run_id}}
     params = run.data.params
@@ -139,6 +140,24 @@ def test_mlflow_settings_come_from_its_variables_unless_rlgrad_sets_them(mlflow_
           tmp_path / "run3")
     assert len(MlflowClient(tracking_uri=other).search_runs(
         [MlflowClient(tracking_uri=other).get_experiment_by_name("from-env").experiment_id])) == 1
+
+
+def test_the_runs_of_a_sweep_are_children_of_one_mlflow_parent_run(mlflow_db, mlflow_env, tmp_path, capsys):
+    from mlflow.tracking import MlflowClient
+
+    sweep = tmp_path / "sweep"
+    result = run_main(capsys, "train", "-m", *SMOKE, "total_steps=300", "eval.every_steps=0", "seed=0,1",
+                      "logger=[csv,mlflow]", f"mlflow.tracking_uri={mlflow_db}", "mlflow.experiment=sweeps",
+                      f"hydra.sweep.dir={sweep}")
+    assert result.returncode == 0, result.stderr
+    client = MlflowClient(tracking_uri=mlflow_db)
+    runs = client.search_runs([client.get_experiment_by_name("sweeps").experiment_id])
+    (parent,) = [r for r in runs if "rlgrad.sweep_dir" in r.data.tags]
+    assert parent.info.run_name == "sweep__sweep" and parent.info.run_id == (sweep / "mlflow_parent_run.txt").read_text()
+    children = sorted((r for r in runs if r is not parent), key=lambda r: r.data.params["seed"])
+    assert [r.data.params["seed"] for r in children] == ["0", "1"]
+    assert {r.data.tags["mlflow.parentRunId"] for r in children} == {parent.info.run_id}
+    assert parent.info.status == "FINISHED"
 
 
 def test_unreachable_mlflow_is_one_warning_and_the_run_goes_on(mlflow_env, tmp_path):
@@ -234,9 +253,9 @@ def test_wandb_offline_logs_the_run_and_resume_continues_it(wandb_home, tmp_path
     run_dir = tmp_path / "a2c-cartpole" / "2026-01-01_00-00-00-000002"
     summary = train(compose_config(*RUN, "logger=[csv,wandb]", "wandb.mode=offline", "wandb.tags=[smoke]"), run_dir)
     (run,) = spy.runs
-    assert run["name"] == "a2c-cartpole/2026-01-01_00-00-00-000002" and run["mode"] == "offline"
+    assert re.fullmatch(r"CartPole-v1__a2c__0__\d{4}-\d\d-\d\d_\d\d-\d\d-\d\d", run["name"]) and run["mode"] == "offline"
     assert run["project"] == "rlgrad"  # rlgrad's fallback: neither wandb.project nor WANDB_PROJECT
-    assert saved_state(run_dir) == {"wandb": {"run_id": run["id"]}}
+    assert saved_state(run_dir) == {"wandb": {"run_id": run["id"], "name": run["name"]}}
     assert len(offline_dirs(run_dir / "wandb", run["id"])) == 1  # W&B's files in the run directory
     assert run["config"]["algo"]["lr"] == 0.002 and run["config"]["model"]["hidden"] == [64, 64]
     assert run["config"]["total_steps"] == 600 and "resume" not in run["config"]
@@ -253,6 +272,7 @@ def test_wandb_offline_logs_the_run_and_resume_continues_it(wandb_home, tmp_path
     assert noise(result) == []  # no banner, no sync hint, no warning
     (second,) = spy.runs
     assert second["id"] == run["id"] and len(offline_dirs(stopped / "wandb", run["id"])) == 2  # one more file, same id
+    assert second["name"] == run["name"]
     assert second["config"]["total_steps"] == 1000
     last = summary["env_steps"]
     after = {k: [s for s in v if s > last] for k, v in points(stopped).items()}
@@ -283,6 +303,17 @@ def test_wandb_settings_come_from_its_variables_unless_rlgrad_sets_them(wandb_ho
     spy.runs.clear()
     train(compose_config(*SMOKE, "total_steps=400", "logger=[csv,wandb]", "wandb.mode=disabled"), tmp_path / "run3")
     assert [r["mode"] for r in spy.runs] == ["disabled"]
+
+
+def test_wandb_groups_the_seeds_of_one_setting_unless_told_otherwise(wandb_home, tmp_path):
+    spy = WandbSpy(wandb_home)
+    wandb_home.setenv("WANDB_MODE", "offline")
+    for n, extra in enumerate((["seed=0"], ["seed=1"], ["seed=0", "algo.lr=0.001"], ["seed=0", "wandb.group=mine"])):
+        train(compose_config(*SMOKE, "total_steps=300", "eval.every_steps=0", "logger=[wandb]", *extra), tmp_path / str(n))
+    groups = [r["run"].group for r in spy.runs]
+    assert groups[0] == groups[1] and groups[0].startswith("CartPole-v1__a2c__")  # two seeds, one variant
+    assert groups[2] != groups[0] and groups[3] == "mine"
+    assert [r["name"].split("__")[2] for r in spy.runs] == ["0", "1", "0", "0"]
 
 
 def test_wandb_that_cannot_start_is_one_warning_and_the_run_goes_on(wandb_home, tmp_path, caplog):

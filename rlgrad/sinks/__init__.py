@@ -20,7 +20,6 @@ from pathlib import Path
 
 from rlgrad.config import to_container
 from rlgrad.errors import ConfigError, TrainingFailed
-from rlgrad.rundir import TRIAL_RUN_PREFIX
 
 log = logging.getLogger("rlgrad")
 
@@ -120,14 +119,43 @@ def first_line(exc: BaseException) -> str:
     return f"{type(exc).__name__}: {text.splitlines()[0]}" if text else type(exc).__name__
 
 
-def run_name(run_dir: Path) -> str:
-    """A tracker run's name: the run directory's last two parts (``a2c-cartpole/2026-05-01_12-00-00-123456``,
-    a sweep job's ``2026-05-01_12-00-00-123456/3``), three for a trial's ``seed_<s>``. The directory's
-    own name is a timestamp or a job number that every sweep repeats; with its parent it is unique,
-    readable, and the path under outputs/ that leads to the run's files."""
-    parts = Path(run_dir).resolve().parts
-    keep = 3 if parts[-1].startswith(TRIAL_RUN_PREFIX) else 2
-    return "/".join(parts[-keep:])
+def run_name(config) -> str:
+    """A tracker run's name says what ran, CleanRL's way: ``<env id>__<algo>__<seed>__<start time>``
+    (``CartPole-v1__a2c__3__2026-05-01_12-00-00``). The run directory is in the run's config
+    (``rlgrad.run_dir`` in MLflow's tags)."""
+    import time
+
+    return f"{config.env.id}__{config.algo.name}__{config.seed}__{time.strftime('%Y-%m-%d_%H-%M-%S')}"
+
+
+# Keys that do not make another experiment: the seed, and where and how a run is recorded.
+NOT_THE_VARIANT = ("seed", "resume", "resume_new_episodes", "progress", "logger", "mlflow", "wandb", "checkpoint",
+                   "log_every_steps", "torch_threads", "optimized_metric", "trial_seeds", "trial_aggregate",
+                   "overwrite")
+
+
+def variant_name(config) -> str:
+    """The name of a run's experiment variant: its env, algorithm and a digest of every key that is
+    not a seed or bookkeeping (``CartPole-v1__a2c__3f2a1c``). Runs that differ only by seed (a trial's
+    seeds, ``-m seed=0,1,2``) share it: the W&B group rlgrad gives a run by default."""
+    import hashlib
+    import json
+
+    values = {k: v for k, v in to_container(config).items() if k not in NOT_THE_VARIANT}
+    digest = hashlib.sha1(json.dumps(values, sort_keys=True, default=str).encode()).hexdigest()[:6]
+    return f"{config.env.id}__{config.algo.name}__{digest}"
+
+
+def sweep_dir() -> Path | None:
+    """The sweep directory of the Hydra multirun job this run is (None outside a sweep)."""
+    try:
+        from hydra.core.hydra_config import HydraConfig
+        from hydra.types import RunMode
+    except ImportError:
+        return None
+    if not HydraConfig.initialized() or HydraConfig.get().mode != RunMode.MULTIRUN:
+        return None
+    return Path(str(HydraConfig.get().sweep.dir)).resolve()
 
 
 def tracked_config(config) -> dict:

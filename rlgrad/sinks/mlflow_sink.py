@@ -1,6 +1,7 @@
 """An MLflow run (``logger=[...,mlflow]``, the ``mlflow`` extra): the metrics.csv columns under the
 TensorBoard tags, evaluations, the resolved config as params and the summary's numbers as final
-metrics, in ``mlflow.experiment`` of ``mlflow.tracking_uri``. Each left null is MLflow's to decide
+metrics, in ``mlflow.experiment`` of ``mlflow.tracking_uri``, named for what ran
+(``CartPole-v1__a2c__3__<time>``); the runs of a sweep are children of one parent run. Each left null is MLflow's to decide
 (``MLFLOW_EXPERIMENT_NAME``, ``MLFLOW_TRACKING_URI``; rlgrad's fallback experiment: ``rlgrad``); a
 value in rlgrad's config wins, and train.log says what was resolved.
 
@@ -23,7 +24,7 @@ import os
 import time
 from pathlib import Path
 
-from rlgrad.sinks import eval_tags, run_name, scalar_tags, tracked_config
+from rlgrad.sinks import eval_tags, run_name, scalar_tags, sweep_dir, tracked_config
 
 log = logging.getLogger("rlgrad")
 run_log = logging.getLogger("rlgrad.run")  # train.log only: what the tracker resolved
@@ -78,6 +79,32 @@ def chunks(items: list, size: int):
         yield items[start:start + size]
 
 
+PARENT_FILE = "mlflow_parent_run.txt"  # in a sweep directory: the id of the sweep's MLflow parent run
+PARENT_WAIT = 30.0  # s a job waits for the parent run another job of the sweep is creating
+
+
+def sweep_parent(client, experiment_id: str, sweep: Path) -> str:
+    """The MLflow parent run of a sweep's runs (named ``sweep__<sweep dir name>``): the sweep's first
+    job makes it and writes its id to ``<sweep>/mlflow_parent_run.txt``, taken with O_EXCL so that
+    parallel jobs make one; the others read it. A continued sweep keeps its parent."""
+    record = sweep / PARENT_FILE
+    sweep.mkdir(parents=True, exist_ok=True)
+    try:
+        descriptor = os.open(record, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
+    except FileExistsError:
+        deadline = time.monotonic() + PARENT_WAIT
+        while not (parent_id := record.read_text().strip()) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        if not parent_id:
+            raise RuntimeError(f"{record} stayed empty for {PARENT_WAIT:.0f} s: delete it to make a new parent run") from None
+        return parent_id
+    with os.fdopen(descriptor, "w") as out:
+        parent = client.create_run(experiment_id, run_name=f"sweep__{sweep.name}",
+                                   tags={"rlgrad.sweep_dir": str(sweep)})
+        out.write(parent.info.run_id)
+    return parent.info.run_id
+
+
 class MlflowSink:
     name = "mlflow"
     tracker = True
@@ -91,6 +118,7 @@ class MlflowSink:
 
         self.client = MlflowClient(tracking_uri=config.mlflow.tracking_uri)  # null: MLFLOW_TRACKING_URI / default
         self.last_steps: dict[str, int] = {}  # per metric: the last step the run has (a resumed run)
+        self.parent_id: str | None = None  # the sweep's parent run
         params = params_of(config)
         run_id = (saved or {}).get("run_id")
         if run_id:
@@ -106,8 +134,12 @@ class MlflowSink:
             name = config.mlflow.experiment or os.environ.get("MLFLOW_EXPERIMENT_NAME") or DEFAULT_EXPERIMENT
             experiment = self.client.get_experiment_by_name(name)
             experiment_id = experiment.experiment_id if experiment is not None else self.client.create_experiment(name)
-            run = self.client.create_run(experiment_id, run_name=run_name(run_dir),
-                                         tags={"rlgrad.run_dir": str(Path(run_dir).resolve())})
+            tags = {"rlgrad.run_dir": str(Path(run_dir).resolve())}
+            sweep = sweep_dir()
+            if sweep is not None:  # the runs of one sweep under one parent run
+                self.parent_id = sweep_parent(self.client, experiment_id, sweep)
+                tags["mlflow.parentRunId"] = self.parent_id
+            run = self.client.create_run(experiment_id, run_name=run_name(config), tags=tags)
             run_id = run.info.run_id
             new, changed = [Param(k, v) for k, v in params.items()], []
         self.run_id = run_id
@@ -145,6 +177,8 @@ class MlflowSink:
         self._log(finals, int(summary.get("env_steps") or 0))
         self.client.set_tag(self.run_id, "rlgrad.status", str(summary.get("status")))
         self.client.set_terminated(self.run_id, RUN_STATUS.get(summary.get("status"), "FINISHED"))
+        if self.parent_id is not None:  # ends with its last job (each job's end marks it finished)
+            self.client.set_terminated(self.parent_id, "FINISHED")
 
     def state(self) -> dict:
         return {"run_id": self.run_id}

@@ -1,6 +1,8 @@
 """A Weights & Biases run (``logger=[...,wandb]``, the ``wandb`` extra): the metrics.csv columns
 under the TensorBoard tags at W&B step = env step, evaluations, the resolved config as the run's
-config and the summary's values in the run summary.
+config and the summary's values in the run summary. Its name says what ran
+(``CartPole-v1__a2c__3__<time>``); its group, unless ``wandb.group`` names one, is the run's
+experiment variant, so the seeds of one setting (a trial, ``-m seed=0,1,2``) are one group.
 
 Settings: each ``wandb.*`` key left null is W&B's to decide (``WANDB_MODE``, ``WANDB_PROJECT``,
 ``WANDB_ENTITY``, ``WANDB_DIR``); rlgrad's fallbacks are the project ``rlgrad`` and the run
@@ -23,7 +25,7 @@ import os
 from pathlib import Path
 from typing import TYPE_CHECKING, Literal
 
-from rlgrad.sinks import eval_tags, first_line, run_name, scalar_tags, tracked_config
+from rlgrad.sinks import eval_tags, first_line, run_name, scalar_tags, tracked_config, variant_name
 
 if TYPE_CHECKING:
     from wandb import Run
@@ -80,13 +82,16 @@ class WandbSink:
         resolved = resolved_options(options, Path(run_dir))
         offline = resolved["mode"] == "offline"
         run_id = (saved or {}).get("run_id")
+        self.display_name = (saved or {}).get("name") or run_name(config)  # a resumed run keeps its name
         resume: Literal["allow"] | None = None
         if run_id and resolved["mode"] == "online":
             resume = "allow"  # "must" would fail a run whose first start never reached the server
         values = tracked_config(config)
         Path(resolved["dir"]).mkdir(parents=True, exist_ok=True)
-        self.run = wandb.init(project=resolved["project"], entity=resolved["entity"], group=options.group,
-                              tags=list(options.tags) or None, name=run_name(run_dir), dir=resolved["dir"],
+        # The group is the experiment variant unless wandb.group says.
+        self.run = wandb.init(project=resolved["project"], entity=resolved["entity"],
+                              group=options.group or variant_name(config), tags=list(options.tags) or None,
+                              name=self.display_name, dir=resolved["dir"],
                               mode=resolved["mode"], id=run_id, resume=resume,
                               config=None if run_id else values, settings=quiet)
         self.first_step = 0  # steps below it are the run's already
@@ -133,7 +138,7 @@ class WandbSink:
         self.exit_code = 0 if summary.get("status") in ("completed", "solved") else 1
 
     def state(self) -> dict:
-        return {"run_id": self.run_id}
+        return {"run_id": self.run_id, "name": self.display_name}
 
     def close(self) -> None:
         """Ends the W&B run; a failure here (uploads that cannot finish) is a warning: the run is over."""

@@ -341,3 +341,25 @@ def test_a_tracker_that_is_not_installed_is_a_config_error(name, monkeypatch, tm
 def test_an_unknown_logger_is_refused():
     result = run_cli("train", "logger=[csv,mlflw]")
     assert result.returncode == 2 and "unknown logger 'mlflw'" in result.stderr
+
+
+def test_a_tracker_slow_to_start_says_so(monkeypatch, tmp_path, capsys):
+    import time
+    import types
+
+    import rlgrad.sinks as sinks
+
+    class SlowTracker:
+        name, tracker = "mlflow", True
+
+        def __init__(self, *args):
+            time.sleep(0.5)
+
+    monkeypatch.setitem(sys.modules, "tests_slow_tracker", types.SimpleNamespace(SlowTracker=SlowTracker))
+    monkeypatch.setitem(sinks.TRACKERS, "mlflow", ("tests_slow_tracker", "SlowTracker"))
+    monkeypatch.setattr(sinks, "SLOW_START", 0.1)
+    assert isinstance(sinks._start_tracker("mlflow", None, tmp_path, None, {}, False), SlowTracker)
+    assert "rlgrad: logger mlflow is still starting" in capsys.readouterr().err
+    monkeypatch.setattr(sinks, "SLOW_START", 5.0)
+    sinks._start_tracker("mlflow", None, tmp_path, None, {}, False)
+    assert capsys.readouterr().err == ""  # a quick start says nothing

@@ -16,6 +16,8 @@ TensorBoard) are never dropped: a full disk is an error.
 from __future__ import annotations
 
 import logging
+import sys
+import threading
 from pathlib import Path
 
 from rlgrad.config import to_container
@@ -36,6 +38,7 @@ NOT_LOGGED_AS_TAGS = ("step", "wall_seconds", "update")
 EVAL_TAGS = ("return_mean", "return_std", "length_mean")
 WALL_COLUMNS = ("sps", "wall_seconds")  # the only metrics.csv columns that differ between identical runs
 SINK_NAMES = ("csv", "tensorboard", "mlflow", "wandb")
+SLOW_START = 3.0  # s after which a tracker that is still starting says so on the console
 
 
 def tag_for(column: str) -> str:
@@ -181,6 +184,10 @@ def _start_tracker(name: str, config, run_dir: Path, resume_step: int | None, sa
     import importlib
 
     module, cls = TRACKERS[name]
+    slow = threading.Timer(SLOW_START, lambda: print(f"rlgrad: logger {name} is still starting ({SLOW_START:.0f} s so far; "
+                                                     "training begins once it is up)", file=sys.stderr, flush=True))
+    slow.daemon = True
+    slow.start()  # a start that takes long says so, instead of a silent wait
     try:
         return getattr(importlib.import_module(module), cls)(config, run_dir, resume_step, saved.get(name))
     except Exception as exc:
@@ -189,6 +196,8 @@ def _start_tracker(name: str, config, run_dir: Path, resume_step: int | None, sa
         log.warning("logger %s could not start and is left out of this run (%s); "
                     "logger.strict=true makes this an error", name, first_line(exc))
         return None
+    finally:
+        slow.cancel()
 
 
 def build_sinks(config, run_dir: Path, resume_step: int | None = None, saved: dict | None = None) -> Sinks:

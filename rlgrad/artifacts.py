@@ -78,16 +78,18 @@ def resolve_checkpoint(target: str | Path, checkpoint: str = "best") -> tuple[Pa
     return run_dir, path
 
 
-def run_config(run_dir: Path, payload: dict) -> TrainConfig:
-    """The run's saved config; a bare checkpoint outside a run directory brings its own."""
+def run_config(run_dir: Path, payload: dict, look_up_env: bool = True) -> TrainConfig:
+    """The run's saved config; a bare checkpoint outside a run directory brings its own.
+    ``look_up_env``: import the run's ``env.imports`` and look its env id up (evaluation needs the
+    env; rebuilding the policy alone does not)."""
     path = Path(run_dir) / RUN_CONFIG
     try:
         if path.is_file():
-            return load_config(cast(DictConfig, OmegaConf.load(path)))  # a run's config.yaml is a mapping
-        return load_config(payload["config"])
+            return load_config(cast(DictConfig, OmegaConf.load(path)), look_up_env=look_up_env)  # a mapping
+        return load_config(payload["config"], look_up_env=look_up_env)
     except ConfigError as exc:
         source = path if path.is_file() else "the checkpoint"
-        raise CheckpointError(f"the config in {source} is not valid for this rlgrad version: {exc}") from None
+        raise CheckpointError(f"the run's config ({source}) cannot be used: {exc}") from None
 
 
 def check_compatible(payload: dict, config: TrainConfig, observation_space: gym.Space, action_space: gym.Space,
@@ -109,16 +111,21 @@ def check_compatible(payload: dict, config: TrainConfig, observation_space: gym.
             )
 
 
-def load_trained_policy(target: str | Path, checkpoint: str = "best", device: str | torch.device = "cpu") -> TrainedPolicy:
-    """Load ``checkpoint`` of the run at ``target`` and rebuild its policy (see the module docstring)."""
+def load_trained_policy(target: str | Path, checkpoint: str = "best", device: str | torch.device = "cpu",
+                        need_env: bool = True) -> TrainedPolicy:
+    """Load ``checkpoint`` of the run at ``target`` and rebuild its policy (see the module docstring).
+
+    ``need_env=False`` (an export): the spaces come from the checkpoint, so the env is neither
+    imported nor built; only a checkpoint that does not hold its spaces (an older one) needs it."""
     run_dir, path = resolve_checkpoint(target, checkpoint)
     payload = ckpt.load(path)
-    config = run_config(run_dir, payload)
-    observation_space, action_space = env_spaces(config.env)
+    config = run_config(run_dir, payload, look_up_env=need_env)
+    spaces = None if need_env else ckpt.saved_spaces(payload)
+    observation_space, action_space = spaces if spaces is not None else env_spaces(config.env)
     check_compatible(payload, config, observation_space, action_space, path)
     try:
         # The checkpoint's config describes the saved weights, whatever the run config says.
-        trained = load_config(payload["config"]) if payload.get("config") else config
+        trained = load_config(payload["config"], look_up_env=False) if payload.get("config") else config
     except ConfigError as exc:
         raise CheckpointError(f"checkpoint '{path}' holds an invalid config: {exc}") from None
     policy = build_policy(trained.model, observation_space, action_space, trained.algo)

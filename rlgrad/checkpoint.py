@@ -126,6 +126,45 @@ def continue_command(run_dir: Path | str, payload: dict | None) -> str:
     return shlex.join(["rlgrad", "train", f"resume={run_dir}", *resume_overrides(payload)])
 
 
+def spaces_entry(observation_space, action_space) -> dict:
+    """A checkpoint's ``spaces``: each space as text (what a mismatch names) and, for Box and
+    Discrete spaces, as values the safe loader reads back (:func:`saved_spaces`), so the policy can
+    be rebuilt without its env (``rlgrad export``)."""
+    return {"observation": str(observation_space), "action": str(action_space),
+            "observation_space": _space_record(observation_space), "action_space": _space_record(action_space)}
+
+
+def saved_spaces(payload: dict) -> tuple | None:
+    """The (observation, action) spaces a checkpoint was trained on, or None where it does not
+    hold them as values (a checkpoint from before they were saved, another kind of space)."""
+    spaces = payload.get("spaces") or {}
+    built = [_space_from_record(spaces.get(f"{name}_space")) for name in ("observation", "action")]
+    return None if None in built else tuple(built)
+
+
+def _space_record(space) -> dict | None:
+    import gymnasium as gym
+
+    if isinstance(space, gym.spaces.Discrete):
+        return {"type": "Discrete", "n": int(space.n), "start": int(space.start)}
+    if isinstance(space, gym.spaces.Box):
+        return {"type": "Box", "low": torch.from_numpy(np.array(space.low)), "high": torch.from_numpy(np.array(space.high)),
+                "dtype": str(space.dtype)}
+    return None
+
+
+def _space_from_record(record: dict | None):
+    import gymnasium as gym
+
+    if not isinstance(record, dict):
+        return None
+    if record.get("type") == "Discrete":
+        return gym.spaces.Discrete(int(record["n"]), start=int(record.get("start", 0)))
+    if record.get("type") == "Box":
+        return gym.spaces.Box(record["low"].numpy(), record["high"].numpy(), dtype=np.dtype(record["dtype"]))
+    return None
+
+
 def rng_state() -> dict:
     """Python, numpy (global) and torch RNG states, in types the safe loader accepts."""
     np_state = np.random.get_state(legacy=False)

@@ -15,13 +15,15 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
+import importlib
 import re
-from collections.abc import Mapping
+import sys
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, cast
 
-from omegaconf import MISSING, DictConfig, OmegaConf
+from omegaconf import MISSING, DictConfig, ListConfig, OmegaConf
 from omegaconf.errors import ConfigKeyError, OmegaConfBaseException, ValidationError
 
 from rlgrad.errors import ConfigError
@@ -31,7 +33,12 @@ CONFIG_DIR = Path(__file__).resolve().parent / "configs"
 
 @dataclass
 class EnvConfig:
-    id: str = MISSING  # any registered gymnasium id (an env option sets it)
+    # any registered gymnasium id (an env option sets it); module:id imports the module first, as
+    # gymnasium.make does (recorded as env.imports=[module] and the id)
+    id: str = MISSING
+    # modules imported before env.id is looked up: packages that register envs of their own (rl-zoo's
+    # --gym-packages); rlgrad eval, rlgrad export and resume= import them again
+    imports: list[str] = field(default_factory=list)
     name: str | None = None  # short name in the run directory's path; null: from the id (CartPole-v1: cartpole)
     num_envs: int = 16  # parallel copies stepped together (one batched forward per step)
     # auto (recorded as what it picked) | vector (the env's own numpy-vectorized version) | envpool
@@ -201,6 +208,9 @@ class TrainConfig:
     # resume= of a run whose envs could not be saved (envpool, Box2D): continue with new episodes
     # instead of refusing (the resumed run then differs from an uninterrupted one)
     resume_new_episodes: bool = False
+    # train into a directory that already holds a run, replacing it (that run's files are removed
+    # first); false: refused, naming the run and resume= to continue it
+    overwrite: bool = False
     optimized_metric: str | None = None  # summary field returned to sweepers (Optuna)
     # Seeds per job: trial_seeds=N runs seeds seed..seed+N-1 (each a run directory seed_<s>/ in the
     # job's directory) and returns their trial_aggregate (mean | iqm | min) of optimized_metric.
@@ -233,36 +243,102 @@ SOLVED_RETURNS = {"Pendulum-v1": -200.0}
 GROUP_KEYS = {"algo": "name", "env": "name", "model": "name", "parallel": "mode"}
 
 
-def env_spec(env_id: str):
-    """The gymnasium spec of a registered id, or a ConfigError suggesting the closest registered names."""
+def env_spec(env_id: str, imports: Sequence[str] = ()):
+    """The gymnasium spec of a registered id, after importing ``imports`` (the packages that
+    register ids of their own) and, for ``module:id``, the module; or a ConfigError saying what
+    registers nothing, or suggesting the closest registered names."""
     import gymnasium as gym
 
+    import_env_modules(imports)
+    module, name = split_env_id(env_id)
+    if module:
+        import_env_modules([module], key=f"env.id={env_id}")
     try:
-        return gym.spec(env_id)
+        return gym.spec(name)
     except gym.error.Error:
-        close = difflib.get_close_matches(env_id, list(gym.registry), n=3, cutoff=0.5)
-        hint = f"did you mean {', '.join(close)}?" if close else "see gymnasium.pprint_registry() for the ids"
-        raise ConfigError(f"unknown env.id '{env_id}': {hint}") from None
+        raise ConfigError(f"unknown env.id '{name}': {_unknown_env_hint(name, [*imports, *([module] if module else [])])}") \
+            from None
+
+
+def _unknown_env_hint(env_id: str, imported: list[str]) -> str:
+    import gymnasium as gym
+
+    namespace = env_id.split("/", 1)[0] if "/" in env_id else None
+    if imported:
+        return f"{' and '.join(imported)} imported, and none of them registers it (gymnasium.register(id='{env_id}', ...))"
+    if namespace and not any(str(known).startswith(f"{namespace}/") for known in gym.registry):
+        return (f"nothing registers the namespace '{namespace}': name the package that registers it in "
+                f"env.imports=[<package>], or write env.id=<package>:{env_id}")
+    close = difflib.get_close_matches(env_id, list(gym.registry), n=3, cutoff=0.5)
+    if close:
+        return f"did you mean {', '.join(close)}?"
+    return ("see gymnasium.pprint_registry() for the ids; an env of your own: env.imports=[<package that registers it>]")
+
+
+def split_env_id(env_id: str) -> tuple[str | None, str]:
+    """gymnasium's ``module:id`` -> (module, id); a plain id -> (None, id)."""
+    module, colon, name = str(env_id).partition(":")
+    return (module, name) if colon else (None, str(env_id))
+
+
+def import_env_modules(modules: Sequence[str], key: str = "env.imports") -> None:
+    """Import the modules that register envs (each once: an imported module is not run again).
+    A module that cannot be imported is a one-line ConfigError naming it and ``key``."""
+    for module in modules:
+        if module in sys.modules:
+            continue
+        try:
+            importlib.import_module(module)
+        except ModuleNotFoundError as exc:
+            if exc.name is not None and (module == exc.name or module.startswith(f"{exc.name}.")):
+                raise ConfigError(f"{key}: no module named '{module}': install the package that has it, or add "
+                                  "the folder holding it to PYTHONPATH") from None
+            raise ConfigError(f"{key}: importing '{module}' failed: {exc}") from None
+        except Exception as exc:  # noqa: BLE001 - the module's own code raised: the user's to fix
+            first = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
+            raise ConfigError(f"{key}: importing '{module}' failed: {type(exc).__name__}"
+                              f"{': ' + first if first else ''}") from None
 
 
 def env_slug(env_id: str) -> str:
-    """The short name of an env id: ``CartPole-v1`` -> ``cartpole``, ``rlgrad/Gridworld-v0`` -> ``gridworld``."""
-    base = str(env_id).rsplit("/", 1)[-1]
+    """The short name of an env id: ``CartPole-v1`` -> ``cartpole``, ``rlgrad/Gridworld-v0`` -> ``gridworld``,
+    ``myenvs:myenvs/Corridor-v0`` -> ``corridor``."""
+    base = split_env_id(env_id)[1].rsplit("/", 1)[-1]
     return re.sub(r"-v\d+$", "", base).lower() or "env"
+
+
+OPEN_KEYS = ("env.kwargs", "env.wrappers")  # mappings of the user's own keys (see register_schema)
+
+
+def _output_subdir(run_dir: str, overwrite: bool) -> str | None:
+    """Where Hydra writes a job's ``.hydra/`` files: nowhere in a directory that holds a run the job
+    is about to refuse (``overwrite=false``), so the refused command leaves that run as it was."""
+    from rlgrad.rundir import holds_run
+
+    return ".hydra" if overwrite or not holds_run(run_dir) else None
 
 
 def register_schema() -> None:
     """The schema as the first entry of train.yaml's defaults list, and each algorithm's schema as
     the first entry of its option file (``/schema/algo/<kind>@algo``): every key exists, typed, in
-    the composed config, so any key can be overridden and ``--cfg job`` shows all."""
+    the composed config, so any key can be overridden and ``--cfg job`` shows all.
+
+    The keys whose values are mappings of the user's own keys (``env.kwargs``, the kwargs of
+    ``env.wrappers`` entries) are open: ``env.kwargs.continuous=true`` adds a key there as Hydra's
+    ``+env.kwargs.continuous=true`` would, and sets it where an option file already has it."""
     from hydra.core.config_store import ConfigStore
 
     store = ConfigStore.instance()
-    store.store(name="train_schema", node=TrainConfig)
+    schema = OmegaConf.structured(TrainConfig)
+    for key in OPEN_KEYS:
+        OmegaConf.set_struct(OmegaConf.select(schema, key), False)
+    store.store(name="train_schema", node=schema)
     if not OmegaConf.has_resolver("rlgrad.env_name"):  # the run directory's name: hydra.run.dir
         OmegaConf.register_new_resolver("rlgrad.env_name", lambda name, env_id: name or env_slug(env_id))
     if not OmegaConf.has_resolver("rlgrad.config_groups"):  # rlgrad train --help: hydra.help.template
         OmegaConf.register_new_resolver("rlgrad.config_groups", lambda: config_groups_help())
+    if not OmegaConf.has_resolver("rlgrad.output_subdir"):  # hydra.output_subdir
+        OmegaConf.register_new_resolver("rlgrad.output_subdir", _output_subdir)
     for name, schema in ALGO_SCHEMA_NODES.items():
         store.store(group="schema/algo", name=name, node=schema)
 
@@ -301,8 +377,11 @@ def compose_config(*overrides: str) -> DictConfig:
 
 
 def _is_complete(node: DictConfig) -> bool:
-    """Composed configs (and the configs saved in runs) have every top-level key of the schema."""
-    return all(f.name in node for f in dataclasses.fields(TrainConfig))
+    """Composed configs (and the configs saved in runs) have every section of the schema (a run
+    saved before a top-level key existed lacks only that key, which gets its default)."""
+    sections = [f.name for f in dataclasses.fields(TrainConfig)
+                if f.name == "algo" or dataclasses.is_dataclass(f.default_factory)]
+    return all(name in node for name in sections)
 
 
 def _choices_of(node: DictConfig) -> list[str]:
@@ -318,14 +397,14 @@ def _choices_of(node: DictConfig) -> list[str]:
     return choices
 
 
-def load_config(cfg: DictConfig | Mapping | None = None) -> TrainConfig:
+def load_config(cfg: DictConfig | Mapping | None = None, *, look_up_env: bool = True) -> TrainConfig:
     """Validate a config and return it as typed dataclasses.
 
     A complete config (composed by Hydra, or saved in a run) is validated as it is. A partial
     mapping is a set of choices and values: the group options it names (``algo.name``,
     ``env.name``, ``model.name``, ``parallel.mode``) are composed from the packaged configs, and
     its values override the result, so it gives exactly the config of the same ``rlgrad train``
-    command.
+    command. ``look_up_env``: see :func:`validate`.
 
     >>> load_config({"algo": {"name": "a2c"}}).algo.optimizer
     'rmsprop'
@@ -335,14 +414,21 @@ def load_config(cfg: DictConfig | Mapping | None = None) -> TrainConfig:
         base = compose_config(*_choices_of(node))
         OmegaConf.set_struct(base, False)
         node = cast(DictConfig, OmegaConf.merge(base, node))  # a DictConfig merged into: a DictConfig
-    return validate(node)
+    return validate(node, look_up_env=look_up_env)
 
 
-def validate(cfg: DictConfig) -> TrainConfig:
-    """Merge a complete config into the schemas (unknown keys and wrong types fail) and check values."""
+def validate(cfg: DictConfig, *, look_up_env: bool = True) -> TrainConfig:
+    """Merge a complete config into the schemas (unknown keys and wrong types fail) and check values.
+
+    The values derived from the env (``env.name``, ``env.solved``; ``module:id`` split into
+    ``env.imports`` and the id) are filled in before the config's interpolations resolve, so
+    ``wandb.group=${algo.name}-${env.name}`` sees what the run records. ``look_up_env=False``
+    (``rlgrad export``, which needs no env) imports nothing and looks no id up: a run's saved config
+    already holds what the id gives."""
     raw = cfg.copy()
     OmegaConf.set_struct(raw, False)
     raw.pop("hydra", None)
+    _fill_env(raw, look_up_env)
     try:  # plain containers: merged into the schemas, an unknown key (even one added with +) fails
         raw = cast(DictConfig, OmegaConf.create(OmegaConf.to_container(raw, resolve=True)))  # of a dict: a DictConfig
     except OmegaConfBaseException as exc:
@@ -358,7 +444,6 @@ def validate(cfg: DictConfig) -> TrainConfig:
     except OmegaConfBaseException as exc:
         raise ConfigError(f"bad config: {_one_line(exc)}") from None
     _apply_da2c_aliases(config)
-    _resolve_env_identity(config.env)
     env_wrappers(config.env)
     check_values(config)
     return config
@@ -391,13 +476,44 @@ def env_wrappers(env: EnvConfig) -> list[tuple[type, dict]]:
     return out
 
 
-def _resolve_env_identity(env: EnvConfig) -> None:
-    """Name and solved return follow the id, so ``env.id=LunarLander-v3`` is LunarLander's run."""
-    spec = env_spec(env.id)
-    if env.name is None:
-        env.name = env_slug(env.id)
-    if env.solved is None:
-        env.solved = spec.reward_threshold if spec.reward_threshold is not None else SOLVED_RETURNS.get(env.id)
+def _fill_env(raw: DictConfig, look_up: bool) -> None:
+    """The env's derived values, written into the (unresolved) config where it leaves them null:
+    ``env.id=module:id`` becomes ``env.imports=[..., module]`` and ``env.id=id``; the imports are
+    imported (they register the id); name and solved return follow the id, so
+    ``env.id=LunarLander-v3`` is LunarLander's run. Wrong types are left to the schema to report."""
+    if not isinstance(raw.get("env"), DictConfig):
+        return
+    try:
+        env_id = OmegaConf.select(raw, "env.id", throw_on_missing=False)
+        imports = OmegaConf.select(raw, "env.imports", default=[])
+        imports = list(OmegaConf.to_container(imports, resolve=True)) if isinstance(imports, ListConfig) else imports
+        name = OmegaConf.select(raw, "env.name")
+        solved = OmegaConf.select(raw, "env.solved")
+    except OmegaConfBaseException as exc:
+        raise ConfigError(f"bad config: {_one_line(exc)}") from None
+    if not isinstance(env_id, str):
+        return
+    if not isinstance(imports, list) or not all(isinstance(m, str) and m for m in imports):
+        raise ConfigError(f"env.imports={imports!r} is invalid: give a list of module names, for example "
+                          "env.imports=[myenvs]")
+    module, env_id = split_env_id(env_id)
+    if module is not None:
+        if not module or not env_id:
+            raise ConfigError(f"env.id={module}:{env_id} is invalid: write module:id, for example "
+                              "env.id=myenvs:myenvs/Corridor-v0")
+        raw.env.id = env_id
+        if look_up:
+            import_env_modules(imports)
+            import_env_modules([module], key=f"env.id={module}:{env_id}")
+        if module not in imports:
+            imports = [*imports, module]
+        raw.env.imports = imports
+    if name is None:
+        raw.env.name = env_slug(env_id)
+    if look_up:
+        spec = env_spec(env_id, imports)
+        if solved is None:
+            raw.env.solved = spec.reward_threshold if spec.reward_threshold is not None else SOLVED_RETURNS.get(env_id)
 
 
 def _apply_da2c_aliases(config: TrainConfig) -> None:

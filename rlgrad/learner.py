@@ -124,7 +124,7 @@ class Learner:
             "model": self.policy.state_dict(),
             "optimizer": self.optimizer.state_dict(),
             **self.rank_state(),
-            "spaces": {"observation": str(envs.single_observation_space), "action": str(envs.single_action_space)},
+            "spaces": checkpoint.spaces_entry(envs.single_observation_space, envs.single_action_space),
         }
 
     def load_state_dict(self, payload: dict) -> bool:

@@ -23,6 +23,9 @@ from rlgrad.train import resolve_run_config
 # Keys (or key prefixes ending in ".") that a resumed run may change.
 RESUMABLE = ("total_steps", "total_episodes", "stop_return", "eval.", "checkpoint.", "log_every_steps", "progress",
              "torch_threads", "device", "resume", "optimized_metric", "resume_new_episodes")
+# Keys of a run's config that its checkpoint may hold otherwise: what registers the env is not the
+# experiment (a run trained from Python after ``import myenvs`` may have env.imports added later).
+NOT_EXPERIMENT = ("env.imports",)
 
 
 def check_run_dir(path: str | Path) -> Path:
@@ -48,7 +51,11 @@ def _resumable(key: str) -> bool:
 def prepare_resume(cfg: DictConfig, task_overrides: list[str]) -> tuple[TrainConfig, dict, Path]:
     """The resumed run's config (checkpoint config + allowed overrides), checkpoint and directory."""
     run_dir = check_run_dir(cfg.resume)
-    refused = [o for o in task_overrides if not o.startswith("hydra.") and not _resumable(_key(o))]
+    if cfg.get("overwrite"):
+        raise ConfigError(f"resume={cfg.resume} continues that run and overwrite=true would replace it: "
+                          "drop one of them")
+    refused = [o for o in task_overrides
+               if not o.startswith("hydra.") and not _resumable(_key(o)) and _key(o) != "overwrite"]
     if refused:
         raise ConfigError(
             f"resume={cfg.resume}: '{refused[0]}' would change the experiment; a resumed run may only change "
@@ -61,7 +68,7 @@ def prepare_resume(cfg: DictConfig, task_overrides: list[str]) -> tuple[TrainCon
         raise ConfigError(f"resume={cfg.resume}: the run's {RUN_CONFIG} is not valid: {exc}") from None
     for section in ("env", "model", "algo"):
         ours, theirs = saved.get(section) or {}, payload["config"].get(section) or {}
-        differs = sorted(k for k in ours if k in theirs and ours[k] != theirs[k])
+        differs = sorted(k for k in ours if k in theirs and ours[k] != theirs[k] and f"{section}.{k}" not in NOT_EXPERIMENT)
         if differs:
             raise ConfigError(
                 f"resume={cfg.resume}: checkpoints/last.pt is from another run ({section}.{differs[0]} is "
@@ -74,6 +81,7 @@ def prepare_resume(cfg: DictConfig, task_overrides: list[str]) -> tuple[TrainCon
         if not override.startswith("hydra.") and key != "resume":
             OmegaConf.update(merged, key, OmegaConf.select(cfg, key), force_add=True)
     merged.resume = str(run_dir)
+    merged.env.imports = saved["env"]["imports"]  # the run's config names what registers its env
     config = load_config(merged)
     unsaved = checkpoint.unsaved_envs(payload)
     if unsaved and not config.resume_new_episodes:

@@ -31,6 +31,14 @@ TRIAL = "trial.json"
 TRIAL_RUN_PREFIX = "seed_"
 
 FINISHED = ("completed", "solved")
+# What a run writes once it has started: a directory holding any of them holds a run.
+RUN_FILES = (SUMMARY, TRIAL, CHECKPOINTS, METRICS, EVAL, EPISODES, TENSORBOARD)
+# Besides RUN_FILES, what a run and the commands on it write into its directory (W&B's offline
+# files, rlgrad eval's and export's): removed with the run by overwrite=true, which leaves the
+# user's own files there alone.
+RUN_EXTRAS = ("videos", "export", "wandb")
+RUN_EXTRA_PATTERNS = ("eval_*.json", f"{TRIAL_RUN_PREFIX}*")
+HYDRA_FILES = (CONFIG, HYDRA_CONFIG, OVERRIDES)
 
 
 class RunLock:
@@ -111,6 +119,68 @@ def is_run_dir(path: str | Path) -> bool:
     return (Path(path) / CONFIG).is_file()
 
 
+def holds_run(path: str | Path) -> bool:
+    """Whether a directory holds a run that started (or a trial of ``trial_seeds``): what a new
+    run must not silently replace. One that failed before it started left nothing behind."""
+    return any((Path(path) / name).exists() for name in RUN_FILES)
+
+
+def describe_run(path: str | Path) -> str:
+    """``completed, seed 1, 2,048 steps``: what a directory's run is, for messages."""
+    path = Path(path)
+    trial = _read_json(path / TRIAL)
+    if trial is not None:
+        seeds = trial.get("seeds") or []
+        statuses = ", ".join(trial.get("statuses") or []) or "unfinished"
+        return f"a trial of seeds {', '.join(map(str, seeds))}: {statuses}"
+    summary = read_summary(path)
+    if summary is not None:
+        steps = summary.get("env_steps")
+        return f"{summary.get('status')}, seed {summary.get('seed')}" + (f", {steps:,} steps" if steps else "")
+    seed = None
+    try:
+        import yaml
+
+        seed = (yaml.safe_load((path / CONFIG).read_text()) or {}).get("seed")
+    except (OSError, ValueError, AttributeError, ImportError):
+        pass
+    return "unfinished: no summary.json" + (f", seed {seed}" if seed is not None else "")
+
+
+def claim(run_dir: str | Path, overwrite: bool, keep_hydra: bool = False, shown: str | Path | None = None) -> None:
+    """Make ``run_dir`` a new run's directory. One that holds a run is refused (a RunDirError
+    naming that run, resume= to continue it and overwrite=true) unless ``overwrite``: then the old
+    run's files are removed, and anything else in the directory stays. ``keep_hydra``: Hydra has
+    just written this command's ``.hydra/`` files there (they are the new run's). ``shown``: the
+    directory as the message names it (default: as given)."""
+    import shutil
+
+    path = Path(run_dir)
+    if not holds_run(path):
+        return
+    shown = path if shown is None else shown
+    if not overwrite:
+        if (path / TRIAL).is_file():
+            go_on = "resume each of its seed_<s> directories"
+        elif checkpoint_path(path).is_file():
+            go_on = f"continue it with resume={shown}" + \
+                (" and a larger total_steps" if (read_summary(path) or {}).get("status") in FINISHED else "")
+        else:
+            go_on = "it has no checkpoint to resume from"
+        raise RunDirError(f"{shown} already holds a run ({describe_run(path)}): {go_on}; add overwrite=true to "
+                          "replace it, or train into another directory")
+    with RunLock(path):  # never under a run that is training right now
+        names = [*RUN_FILES, *RUN_EXTRAS, *(() if keep_hydra else HYDRA_FILES)]
+        entries = [path / name for name in names] + [p for pattern in RUN_EXTRA_PATTERNS for p in path.glob(pattern)]
+        for entry in entries:
+            if entry.is_dir() and not entry.is_symlink():
+                shutil.rmtree(entry)
+            elif entry.exists() or entry.is_symlink():
+                entry.unlink()
+        if (path / TRAIN_LOG).is_file():  # emptied, not removed: a log handler may have it open already
+            (path / TRAIN_LOG).open("w").close()
+
+
 def checkpoint_path(run_dir: str | Path, name: str = LAST) -> Path:
     return Path(run_dir) / CHECKPOINTS / name
 
@@ -122,10 +192,15 @@ def write_summary(run_dir: str | Path, summary: dict) -> None:
 
 def read_summary(run_dir: str | Path) -> dict | None:
     """The run's summary, or None when it has none (still running, or killed) or it is unreadable."""
+    return _read_json(Path(run_dir) / SUMMARY)
+
+
+def _read_json(path: Path) -> dict | None:
     try:
-        return json.loads((Path(run_dir) / SUMMARY).read_text())
+        value = json.loads(path.read_text())
     except (OSError, ValueError):
         return None
+    return value if isinstance(value, dict) else None
 
 
 def failed_summary(cfg_like: dict, error: str) -> dict:

@@ -31,6 +31,7 @@ def resolve_run_config(config: TrainConfig) -> TrainConfig:
 def train(cfg: DictConfig | Mapping | TrainConfig, run_dir: str | Path | None = None,
           resume_payload: dict | None = None) -> dict:
     """Train one run into ``run_dir`` (default: Hydra's output directory); returns the summary.
+    A directory that already holds a run is refused (RunDirError) unless ``overwrite`` is set.
 
     ``cfg``: a config from :func:`rlgrad.config.compose_config`, a (partial) mapping that
     :func:`rlgrad.config.load_config` completes, or a validated ``TrainConfig``. With
@@ -43,6 +44,8 @@ def train(cfg: DictConfig | Mapping | TrainConfig, run_dir: str | Path | None = 
         run_dir = HydraConfig.get().runtime.output_dir
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
+    if resume_payload is None:  # a directory holding a run is refused, unless config.overwrite
+        rundir.claim(run_dir, config.overwrite)
     # One process per run directory (a torchrun rank > 0 trains into a scratch directory of its own).
     with rundir.RunLock(run_dir):
         if resume_payload is None:  # the run's config as it runs (derived values resolved); a resumed run keeps its own

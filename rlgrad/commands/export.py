@@ -11,8 +11,10 @@ actions, the action probabilities:
 - continuous: ``(action float32 [batch, act_dim],)``
 
 It needs only torch (TorchScript: ``torch.jit.load``) or onnxruntime (ONNX, one file, weights
-inside), not rlgrad. After writing, the file is loaded back and checked against the checkpoint's
-policy on random observations; a mismatch is an error, not a silent bad export.
+inside), not rlgrad. Exporting needs no env (nor the packages of ``env.imports``): the policy is
+rebuilt from the checkpoint, which holds the spaces it was trained on. After writing, the file is
+loaded back and checked against the checkpoint's policy on random observations; a mismatch is an
+error, not a silent bad export.
 """
 
 from __future__ import annotations
@@ -229,7 +231,7 @@ def export_run(target: str | Path, format: str = "torchscript", checkpoint: str 
             import onnxscript  # noqa: F401
         except ImportError as exc:
             raise UserError(f"format=onnx needs {exc.name}: pip install 'rlgrad[export]'") from None
-    trained = load_trained_policy(target, checkpoint)
+    trained = load_trained_policy(target, checkpoint, need_env=False)  # the checkpoint holds its spaces
     path = Path(out) if out else trained.run_dir / "export" / f"policy_{trained.checkpoint_label}{FORMATS[format]}"
     path.parent.mkdir(parents=True, exist_ok=True)
 

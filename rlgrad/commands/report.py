@@ -4,8 +4,8 @@ Every directory under each PATH that holds ``.hydra/config.yaml`` is a run (a tr
 holding ``trial.json``, is looked into: its ``seed_<s>/`` sub-runs are the runs). Runs are split by
 environment (``env.id``): each env is a section of its own, with its own table and plot panel.
 Within an env, runs whose configs are equal except for ``seed`` (and keys that do not change an
-experiment: ``resume``, ``progress``, ``trial_seeds``) form a group, named by the overrides that
-differ between the env's groups (``algo=a2c algo.lr=0.001``). Per group, over the runs that
+experiment: ``resume``, ``progress``, ``trial_seeds``, ``overwrite``) form a group, named by the
+overrides that differ between the env's groups (``algo=a2c algo.lr=0.001``). Per group, over the runs that
 finished (``summary.json`` status ``completed`` or ``solved``):
 
 - final and best evaluation return: mean ± sample std over seeds, and the IQM (interquartile
@@ -74,7 +74,7 @@ SPEC = CommandSpec(
 )
 UNFINISHED = "unfinished"  # no summary.json: still running, or killed before it could write one
 # Keys that never make two runs different experiments: grouping and group names ignore them.
-IGNORED_KEYS = ("seed", "resume", "progress", "trial_seeds")
+IGNORED_KEYS = ("seed", "resume", "progress", "trial_seeds", "overwrite")
 # The env is the section a group is listed in, so it is never part of a group's name.
 SECTION_KEYS = ("env", "env.id", "env.name")
 CONFIDENCE = 0.95

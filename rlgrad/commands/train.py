@@ -133,6 +133,10 @@ def _hydra_message(exc: BaseException, args: Sequence[str] = ()) -> str:
     full_key = getattr(exc.__cause__, "full_key", None)  # OmegaConf's errors name the key
     if str(exc).startswith("Error merging override") and full_key:
         first = str(exc.__cause__).strip().splitlines()[0]
+        value = next((a.split("=", 1)[1] for a in args if a.lstrip("+~").split("=", 1)[0] == full_key and "=" in a),
+                     None)
+        if "is not a ListConfig" in first and value is not None:  # one value where a list goes
+            first = f"{first.rstrip('.')}; give a list, for example {full_key}=[{value}]"
         return f"wrong type for {full_key}: {first}"
     if isinstance(exc, OverrideParseException):
         return f"cannot parse override '{exc.override}': write key=value, for example algo.lr=3e-4"
@@ -218,8 +222,6 @@ def _run_job(cfg: DictConfig):
 def _train_job(cfg: DictConfig, run_dir: Path):
     from hydra.core.hydra_config import HydraConfig
 
-    from rlgrad.train import train  # torch and the rest: only once a run is about to start
-
     hydra_cfg = HydraConfig.get()
     payload = None
     if cfg.get("resume"):
@@ -234,6 +236,12 @@ def _train_job(cfg: DictConfig, run_dir: Path):
         except ConfigError:
             rundir.remove_if_never_started(run_dir)  # a run that never started leaves no directory
             raise
+        # A directory holding a run (or a trial) is refused; Hydra left its files as they were
+        # (rlgrad.output_subdir). With overwrite=true, Hydra has written this job's .hydra/ there.
+        rundir.claim(run_dir, config.overwrite, keep_hydra=hydra_cfg.output_subdir is not None,
+                     shown=shown_path(run_dir))
+    from rlgrad.train import train  # torch and the rest: only once a run is about to start
+
     if config.trial_seeds > 1:
         return run_trial(config, run_dir)
     summary = train(config, run_dir, resume_payload=payload)

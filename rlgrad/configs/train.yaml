@@ -21,6 +21,9 @@ hydra:
   sweep:
     dir: outputs/multirun/${now:%Y-%m-%d_%H-%M-%S-%f}
     subdir: ${hydra.job.num}
+  # .hydra/ as always, except in a directory that already holds a run: the job refuses it (unless
+  # overwrite=true), and Hydra must not replace that run's files first
+  output_subdir: ${rlgrad.output_subdir:${hydra.runtime.output_dir},${overwrite}}
   job:
     chdir: false
   callbacks:

@@ -27,7 +27,7 @@ def resolve_vectorization(cfg: EnvConfig) -> str:
         return cfg.vectorization
     if cfg.wrappers:  # gymnasium wrappers wrap each env copy: only the per-env backends take them
         return "sync"
-    spec = env_spec(cfg.id)
+    spec = env_spec(cfg.id, cfg.imports)
     if spec.vector_entry_point is not None:
         return "vector"
     return "envpool" if envpool_backend.can_step(cfg, spec) else "sync"
@@ -47,7 +47,7 @@ def make_vec_env(cfg: EnvConfig, num_envs: int, render_mode: str | None = None) 
     one) and fails clearly for envs that have none; ``envpool`` builds
     :class:`~rlgrad.envs.envpool_backend.EnvPoolVectorEnv`.
     """
-    spec = env_spec(cfg.id)
+    spec = env_spec(cfg.id, cfg.imports)
     mode = resolve_vectorization(cfg)
     wrappers = env_wrappers(cfg)
     if wrappers and mode in ("vector", "envpool"):
@@ -122,7 +122,7 @@ def _wrapper_maker(cls: type, options: dict):
 
 def make_env(cfg: EnvConfig, render_mode: str | None = None) -> gym.Env:
     """One (non-vector) env with the configured wrappers, for rendering videos."""
-    env_spec(cfg.id)
+    env_spec(cfg.id, cfg.imports)
     kwargs = make_kwargs(cfg)
     if render_mode is not None:
         kwargs["render_mode"] = render_mode

@@ -95,7 +95,7 @@ class HogwildLearner:
         self.config = config
         self.workers = config.parallel.workers
         observation_space, action_space = env_spaces(config.env)
-        self.spaces = {"observation": str(observation_space), "action": str(action_space)}
+        self.spaces = checkpoint.spaces_entry(observation_space, action_space)
         seed_everything(config.seed)
         self.policy = build_policy(config.model, observation_space, action_space, config.algo)
         self.policy.share_memory()

@@ -126,3 +126,32 @@ def test_a_config_directory_of_your_own(tmp_path):
 def test_the_configs_directory_at_the_top_points_into_the_package():
     top = ROOT / "configs"
     assert top.resolve() == CONFIG_DIR.resolve() and Path(CONFIG_DIR / "train.yaml").is_file()
+
+
+def test_a_key_of_your_own_in_env_kwargs_and_in_wrapper_kwargs_needs_no_plus():
+    assert load_config(compose_config("env=lunarlander", "env.kwargs.continuous=true")).env.kwargs == {"continuous": True}
+    assert load_config(compose_config("env=gridworld", "env.kwargs.mode=random")).env.kwargs == {"mode": "random"}
+    wrapped = load_config(compose_config("env=cartpole", "env.wrappers=[{ClipReward:{min_reward:-1}}]",
+                                         "env.wrappers.0.ClipReward.max_reward=1"))
+    assert wrapped.env.wrappers == [{"ClipReward": {"min_reward": -1, "max_reward": 1}}]
+    # README's example of env.kwargs works as written, down to the env taking it.
+    row = next(line for line in (ROOT / "README.md").read_text().splitlines() if line.startswith("| `env.kwargs` |"))
+    example = row.rsplit("|", 2)[1].split(",")[0].strip().strip("`").split()
+    config = load_config(compose_config(*example))
+    assert config.env.kwargs == {"mode": "random"}
+    observation_space, _ = env_spaces(config.env)
+    assert observation_space.shape == (64,)
+
+
+def test_interpolations_see_the_values_that_follow_from_the_env():
+    config = load_config(compose_config("env.id=Acrobot-v1", "wandb.group=${algo.name}-${env.name}",
+                                        "stop_return=${env.solved}", "wandb.tags=[${env.id}]"))
+    assert (config.env.name, config.env.solved) == ("acrobot", -100.0)
+    assert (config.wandb.group, config.stop_return, config.wandb.tags) == ("a2c-acrobot", -100.0, ["Acrobot-v1"])
+    # module:id is recorded as env.imports and the id before interpolations see it.
+    split = load_config(compose_config("env.id=gymnasium.envs.classic_control:Acrobot-v1", "wandb.group=${env.id}"))
+    assert (split.env.id, split.env.imports, split.env.name) == ("Acrobot-v1", ["gymnasium.envs.classic_control"],
+                                                                "acrobot")
+    assert split.wandb.group == "Acrobot-v1"
+    # The same through the Python API's partial mappings.
+    assert load_config({"env": {"id": "Acrobot-v1"}, "wandb": {"group": "${env.name}"}}).wandb.group == "acrobot"

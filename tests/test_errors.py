@@ -29,6 +29,16 @@ BAD_TRAIN_ARGS = [
     (["algo.optimizer=sgd"], "algo.optimizer='sgd' is not allowed: choose one of adam, rmsprop"),
     (["algo=reinforce", "algo.returns=mc"], "algo.returns='mc' is not allowed"),
     (["env.id=CartPol-v1"], "unknown env.id 'CartPol-v1': did you mean CartPole-v1"),
+    (["env.id=nosuchns26/Corridor-v0"], "unknown env.id 'nosuchns26/Corridor-v0': nothing registers the namespace "
+     "'nosuchns26': name the package that registers it in env.imports=[<package>], or write "
+     "env.id=<package>:nosuchns26/Corridor-v0"),
+    (["env.imports=[no_such_module_26]"], "env.imports: no module named 'no_such_module_26': install the package "
+     "that has it, or add the folder holding it to PYTHONPATH"),
+    (["env.imports=no_such_module_26"], "give a list, for example env.imports=[no_such_module_26]"),
+    (["env.id=no_such_module_26:Corridor-v0"], "env.id=no_such_module_26:Corridor-v0: no module named "
+     "'no_such_module_26'"),
+    (["env.imports=[json]", "env.id=nosuchns26/Corridor-v0"], "json imported, and none of them registers it"),
+    (["env.kwarg.continuous=true"], "unknown config key 'env.kwarg.continuous': did you mean env.kwargs?"),
     (["env.id=FrozenLake-v1", "env.vectorization=sync"], "unsupported observation space Discrete(16)"),
     (["env.id=Pendulum-v1", "env.vectorization=vector"], "no numpy-vectorized implementation"),
     (["model.sde=true"], "model.sde=true needs a continuous (Box) action space, and this env's is Discrete(2)"),
@@ -85,6 +95,18 @@ def test_a_run_that_never_started_leaves_no_empty_folders_under_outputs(bad, tmp
     other_run.mkdir(parents=True)
     result = run_main(capsys, "train", bad, "experiment=smoke")
     assert result.returncode == 2 and sorted(p.name for p in other_run.parent.iterdir()) == ["earlier"]
+
+
+def test_an_env_package_that_fails_on_import_is_one_line(tmp_path, capsys, monkeypatch):
+    (tmp_path / "brokenenvs26").mkdir()
+    (tmp_path / "brokenenvs26" / "__init__.py").write_text("raise RuntimeError('no licence file')\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    run_dir = tmp_path / "run"
+    result = run_main(capsys, "train", "experiment=smoke", "env.id=brokenenvs26:brokenenvs26/Corridor-v0",
+                      f"hydra.run.dir={run_dir}")
+    assert result.returncode == 2 and result.stderr.strip() == "rlgrad: error: env.id=brokenenvs26:brokenenvs26/" \
+        "Corridor-v0: importing 'brokenenvs26' failed: RuntimeError: no licence file", result.stderr
+    assert not run_dir.exists()
 
 
 def test_resume_of_a_directory_that_is_not_a_run(tmp_path, capsys):

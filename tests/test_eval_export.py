@@ -156,3 +156,94 @@ def test_continuous_policy_exports_its_clipped_mean(tmp_path, extra):
 def test_export_refuses_an_unknown_format(run_dir):
     with pytest.raises(UserError, match="format='tflite' is not supported: choose one of torchscript, onnx"):
         export_run(run_dir, format="tflite")
+
+
+CORRIDOR = '''"""A corridor: action 1 steps right, 0 stays; the far end pays 1 and ends the episode."""
+import gymnasium as gym
+import numpy as np
+
+
+class Corridor(gym.Env):
+    observation_space = gym.spaces.Box(0.0, 1.0, (1,), np.float32)
+    action_space = gym.spaces.Discrete(2)
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self.position = 0
+        return np.zeros(1, np.float32), {}
+
+    def step(self, action):
+        self.position = min(self.position + int(action), 4)
+        done = self.position == 4
+        return np.array([self.position / 4], np.float32), float(done), done, False, {}
+
+
+gym.register(id="myenvs/Corridor-v0", entry_point=Corridor, max_episode_steps=20)
+'''
+
+
+def test_an_env_package_of_your_own_trains_evaluates_resumes_and_exports(tmp_path):
+    """``env.imports=[myenvs]`` and ``env.id=myenvs:...`` train; a fresh shell evaluates and resumes
+    the run (the config re-imports the package); exporting needs neither the package nor the env."""
+    import os
+    import subprocess
+    import sys
+
+    import yaml
+
+    from conftest import ROOT, cli_env, run_cli
+
+    packages = tmp_path / "packages"
+    (packages / "myenvs").mkdir(parents=True)
+    (packages / "myenvs" / "__init__.py").write_text(CORRIDOR)
+    with_package = {"PYTHONPATH": os.pathsep.join([str(packages), str(ROOT), os.environ.get("PYTHONPATH", "")])}
+    tiny = ("experiment=smoke", "progress=none", "total_steps=300", "eval.every_steps=0", "eval.episodes=2")
+
+    imported, named = tmp_path / "imported", tmp_path / "named"
+    for run_dir, how in ((imported, ["env.imports=[myenvs]", "env.id=myenvs/Corridor-v0"]),
+                         (named, ["env.id=myenvs:myenvs/Corridor-v0"])):
+        result = run_cli("train", *tiny, *how, f"hydra.run.dir={run_dir}", env=with_package)
+        assert result.returncode == 0, result.stderr
+        env = yaml.safe_load((run_dir / ".hydra" / "config.yaml").read_text())["env"]
+        assert (env["id"], env["imports"], env["name"]) == ("myenvs/Corridor-v0", ["myenvs"], "corridor")
+
+    evaluated = run_cli("eval", str(imported), "episodes=2", env=with_package)
+    assert evaluated.returncode == 0 and "myenvs/Corridor-v0, 2 episodes" in evaluated.stdout, evaluated.stderr
+    resumed = run_cli("train", f"resume={named}", "total_steps=600", "resume_new_episodes=true", env=with_package)
+    assert resumed.returncode == 0 and f"resuming {named} from step" in resumed.stdout, resumed.stderr
+    assert summary_of_run(named)["env_steps"] >= 600
+
+    # This process has never imported myenvs, nor can it: export needs no env; eval says what is missing.
+    assert "myenvs" not in sys.modules
+    path = export_run(named, format="torchscript", out=tmp_path / "corridor.pt")
+    action, probs = torch.jit.load(str(path))(torch.tensor([[0.25]]))
+    assert action.shape == (1,) and probs.shape == (1, 2)
+    with pytest.raises(CheckpointError, match="env.imports: no module named 'myenvs': install the package"):
+        eval_command([str(named)], debug=False)
+
+    # A run trained from Python after `import myenvs` records no env.imports: it still exports, and
+    # evaluating it names the fix (not "this rlgrad version").
+    python_run = tmp_path / "python"
+    script = ("import myenvs\nfrom rlgrad.config import compose_config\nfrom rlgrad.train import train\n"
+              f"train(compose_config({', '.join(map(repr, tiny))}, 'env.id=myenvs/Corridor-v0'), {str(python_run)!r})\n")
+    done = subprocess.run([sys.executable, "-c", script], cwd=ROOT, env=cli_env(with_package), capture_output=True,
+                          text=True, timeout=120)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert export_run(python_run, checkpoint="last").is_file()
+    with pytest.raises(CheckpointError) as refused:
+        eval_command([str(python_run)], debug=False)
+    assert "version" not in str(refused.value) and "env.imports=[<package>]" in str(refused.value)
+
+
+def summary_of_run(run_dir: Path) -> dict:
+    return json.loads((run_dir / "summary.json").read_text())
+
+
+def test_export_builds_no_env(run_dir, tmp_path, monkeypatch):
+    import rlgrad.artifacts
+
+    def no_env(*args, **kwargs):
+        raise AssertionError("export built the env")
+
+    monkeypatch.setattr(rlgrad.artifacts, "env_spaces", no_env)
+    assert export_run(run_dir, format="torchscript", out=tmp_path / "policy.pt").is_file()

@@ -263,3 +263,74 @@ def test_the_readme_shows_the_ending_that_make_train_prints(tmp_path, capsys, mo
                "env_steps": int(steps), "episodes": int(episodes), "wall_seconds": wall}
     print_outcome(summary, tmp_path / run_dir, load_config({"algo": {"name": "a2c"}}))  # make train's loggers
     assert capsys.readouterr().out.splitlines() == lines
+
+
+def files_of(directory):
+    """Every file under a directory, with its bytes: what a refused command must leave as it was."""
+    from pathlib import Path
+
+    return {p.relative_to(directory): p.read_bytes() for p in Path(directory).rglob("*") if p.is_file()}
+
+
+def test_a_directory_holding_a_run_is_refused_unless_overwrite(tmp_path, capsys):
+    import yaml
+
+    from rlgrad.errors import RunDirError
+
+    run_dir = tmp_path / "run"
+    first = run_main(capsys, "train", *TINY, "seed=1", f"hydra.run.dir={run_dir}")
+    assert first.returncode == 0, first.stderr
+    (run_dir / "notes.txt").write_text("mine")
+    (run_dir / "eval_2026-01-01_00-00-00-000000.json").write_text("{}")  # what rlgrad eval wrote
+    before = files_of(run_dir)
+
+    second = run_main(capsys, "train", *TINY, "seed=2", f"hydra.run.dir={run_dir}")
+    lines = second.stderr.strip().splitlines()
+    assert second.returncode == 2 and len(lines) == 1, second.stderr
+    assert lines[0].startswith(f"rlgrad: error: {run_dir} already holds a run (completed, seed 1, "), lines[0]
+    assert f"resume={run_dir} and a larger total_steps" in lines[0] and "add overwrite=true to replace it" in lines[0]
+    assert files_of(run_dir) == before  # metrics, checkpoints, summary, .hydra/ and train.log as they were
+    with pytest.raises(RunDirError, match=r"already holds a run \(completed, seed 1"):  # the Python API too
+        train(compose_config(*TINY, "seed=2"), run_dir)
+    both = run_main(capsys, "train", f"resume={run_dir}", "total_steps=600", "overwrite=true")
+    assert both.returncode == 2 and "overwrite=true would replace it: drop one of them" in both.stderr, both.stderr
+    assert files_of(run_dir) == before
+
+    third = run_main(capsys, "train", *TINY, "seed=2", "overwrite=true", f"hydra.run.dir={run_dir}")
+    assert third.returncode == 0, third.stderr
+    assert json.loads((run_dir / "summary.json").read_text())["seed"] == 2
+    assert yaml.safe_load((run_dir / ".hydra" / "config.yaml").read_text())["seed"] == 2
+    assert "seed=2" in yaml.safe_load((run_dir / ".hydra" / "overrides.yaml").read_text())
+    assert len(list((run_dir / "tb").glob("events.out.tfevents.*"))) == 1  # the old run's events are gone
+    assert not list(run_dir.glob("eval_*.json")) and (run_dir / "notes.txt").read_text() == "mine"
+    log = (run_dir / "train.log").read_text()
+    assert "seed 2" in log and "seed 1" not in log
+
+
+def test_every_sweep_job_refuses_a_directory_holding_a_run(tmp_path, capsys):
+    sweep = tmp_path / "sweep"
+    command = ("train", "-m", *TINY, "seed=1,2", f"hydra.sweep.dir={sweep}")
+    assert run_main(capsys, *command).returncode == 0
+    before = files_of(sweep / "0"), files_of(sweep / "1")
+    again = run_main(capsys, *command)
+    assert again.returncode == 2
+    assert f"job 0: {sweep / '0'} already holds a run (completed, seed 1" in again.stderr, again.stderr
+    assert f"job 1: {sweep / '1'} already holds a run (completed, seed 2" in again.stderr
+    assert (files_of(sweep / "0"), files_of(sweep / "1")) == before
+
+
+def test_a_trial_or_an_unfinished_run_is_refused_too(tmp_path, capsys):
+    trial = tmp_path / "trial"
+    (trial / "seed_0").mkdir(parents=True)
+    (trial / "trial.json").write_text(json.dumps({"seeds": [0, 1], "statuses": ["completed", "completed"]}))
+    result = run_main(capsys, "train", *TINY, "trial_seeds=2", f"hydra.run.dir={trial}")
+    assert result.returncode == 2 and "already holds a run (a trial of seeds 0, 1: completed, completed): " \
+        "resume each of its seed_<s> directories" in result.stderr, result.stderr
+    killed = tmp_path / "killed"
+    (killed / ".hydra").mkdir(parents=True)
+    (killed / ".hydra" / "config.yaml").write_text("seed: 5\n")
+    (killed / "metrics.csv").write_text("step\n100\n")
+    result = run_main(capsys, "train", *TINY, f"hydra.run.dir={killed}")
+    assert result.returncode == 2 and "already holds a run (unfinished: no summary.json, seed 5): it has no " \
+        "checkpoint to resume from" in result.stderr, result.stderr
+    assert (killed / ".hydra" / "config.yaml").read_text() == "seed: 5\n"

@@ -37,7 +37,7 @@ class EnvConfig:
     # gymnasium.make does (recorded as env.imports=[module] and the id)
     id: str = MISSING
     # modules imported before env.id is looked up: packages that register envs of their own (rl-zoo's
-    # --gym-packages); rlgrad eval, rlgrad export and resume= import them again
+    # --gym-packages); recorded in the run's config, so rlgrad eval and resume= import them again
     imports: list[str] = field(default_factory=list)
     name: str | None = None  # short name in the run directory's path; null: from the id (CartPole-v1: cartpole)
     num_envs: int = 16  # parallel copies stepped together (one batched forward per step)

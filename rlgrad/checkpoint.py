@@ -14,6 +14,7 @@ import re
 import shlex
 import warnings
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
@@ -134,12 +135,13 @@ def spaces_entry(observation_space, action_space) -> dict:
             "observation_space": _space_record(observation_space), "action_space": _space_record(action_space)}
 
 
-def saved_spaces(payload: dict) -> tuple | None:
+def saved_spaces(payload: dict) -> tuple[Any, Any] | None:
     """The (observation, action) spaces a checkpoint was trained on, or None where it does not
     hold them as values (a checkpoint from before they were saved, another kind of space)."""
     spaces = payload.get("spaces") or {}
-    built = [_space_from_record(spaces.get(f"{name}_space")) for name in ("observation", "action")]
-    return None if None in built else tuple(built)
+    observation = _space_from_record(spaces.get("observation_space"))
+    action = _space_from_record(spaces.get("action_space"))
+    return None if observation is None or action is None else (observation, action)
 
 
 def _space_record(space) -> dict | None:

@@ -14,6 +14,7 @@ import re
 import shlex
 import warnings
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
@@ -124,6 +125,46 @@ def resume_overrides(payload: dict | None) -> list[str]:
 def continue_command(run_dir: Path | str, payload: dict | None) -> str:
     """The command that continues the run in ``run_dir`` from its checkpoint ``payload``."""
     return shlex.join(["rlgrad", "train", f"resume={run_dir}", *resume_overrides(payload)])
+
+
+def spaces_entry(observation_space, action_space) -> dict:
+    """A checkpoint's ``spaces``: each space as text (what a mismatch names) and, for Box and
+    Discrete spaces, as values the safe loader reads back (:func:`saved_spaces`), so the policy can
+    be rebuilt without its env (``rlgrad export``)."""
+    return {"observation": str(observation_space), "action": str(action_space),
+            "observation_space": _space_record(observation_space), "action_space": _space_record(action_space)}
+
+
+def saved_spaces(payload: dict) -> tuple[Any, Any] | None:
+    """The (observation, action) spaces a checkpoint was trained on, or None where it does not
+    hold them as values (a checkpoint from before they were saved, another kind of space)."""
+    spaces = payload.get("spaces") or {}
+    observation = _space_from_record(spaces.get("observation_space"))
+    action = _space_from_record(spaces.get("action_space"))
+    return None if observation is None or action is None else (observation, action)
+
+
+def _space_record(space) -> dict | None:
+    import gymnasium as gym
+
+    if isinstance(space, gym.spaces.Discrete):
+        return {"type": "Discrete", "n": int(space.n), "start": int(space.start)}
+    if isinstance(space, gym.spaces.Box):
+        return {"type": "Box", "low": torch.from_numpy(np.array(space.low)), "high": torch.from_numpy(np.array(space.high)),
+                "dtype": str(space.dtype)}
+    return None
+
+
+def _space_from_record(record: dict | None):
+    import gymnasium as gym
+
+    if not isinstance(record, dict):
+        return None
+    if record.get("type") == "Discrete":
+        return gym.spaces.Discrete(int(record["n"]), start=int(record.get("start", 0)))
+    if record.get("type") == "Box":
+        return gym.spaces.Box(record["low"].numpy(), record["high"].numpy(), dtype=np.dtype(record["dtype"]))
+    return None
 
 
 def rng_state() -> dict:

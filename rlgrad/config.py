@@ -486,7 +486,7 @@ def _fill_env(raw: DictConfig, look_up: bool) -> None:
     try:
         env_id = OmegaConf.select(raw, "env.id", throw_on_missing=False)
         imports = OmegaConf.select(raw, "env.imports", default=[])
-        imports = list(OmegaConf.to_container(imports, resolve=True)) if isinstance(imports, ListConfig) else imports
+        imports = list(cast(list, OmegaConf.to_container(imports, resolve=True))) if isinstance(imports, ListConfig) else imports
         name = OmegaConf.select(raw, "env.name")
         solved = OmegaConf.select(raw, "env.solved")
     except OmegaConfBaseException as exc:

@@ -24,7 +24,7 @@ from rlgrad.config import TrainConfig, load_config
 from rlgrad.envs import env_spaces
 from rlgrad.errors import CheckpointError, ConfigError, UserError
 from rlgrad.rundir import CONFIG as RUN_CONFIG
-from rlgrad.rundir import is_run_dir
+from rlgrad.rundir import TRIAL, TRIAL_RUN_PREFIX, is_run_dir
 
 CHECKPOINT_NAMES = ("best", "last")
 
@@ -47,12 +47,46 @@ class TrainedPolicy:
         return self.checkpoint_path.stem
 
 
+RESULTS = "optimization_results.yaml"  # what an Optuna sweep leaves in its directory
+
+
+def best_run(directory: Path) -> Path:
+    """The run a directory stands for: a search's directory (``optimization_results.yaml``) its best
+    trial, a trial of ``trial_seeds`` runs its best seed by the search's direction; a run itself.
+    A trial given directly names its seed runs (no direction to rank them by)."""
+    import json
+
+    import yaml
+
+    direction = None
+    if (directory / RESULTS).is_file():
+        results = yaml.safe_load((directory / RESULTS).read_text()) or {}
+        best = results.get("best_trial") or {}
+        if "job" not in best:
+            raise UserError(f"'{directory}' is a search with no single best trial in {RESULTS} (a multi-objective "
+                            "or older search): give one of its trial directories")
+        directory, direction = directory / str(best["job"]), results.get("direction")
+        print(f"the search's best trial: {directory} (value {results.get('best_value')})", flush=True)
+    if not (directory / TRIAL).is_file():
+        return directory
+    record = json.loads((directory / TRIAL).read_text())
+    seeds, values = record.get("seeds") or [], record.get("values")
+    runs = [directory / f"{TRIAL_RUN_PREFIX}{s}" for s in seeds]
+    if direction not in ("maximize", "minimize") or not values or len(values) != len(runs):
+        raise UserError(f"'{directory}' is a trial of {len(runs)} seed runs, not a run: give one of them, "
+                        f"{', '.join(str(r) for r in runs)}")
+    pick = max if direction == "maximize" else min
+    chosen = runs[values.index(pick(values))]
+    print(f"its best seed run: {chosen} ({record.get('metric')} {pick(values):.4g})", flush=True)
+    return chosen
+
+
 def resolve_checkpoint(target: str | Path, checkpoint: str = "best") -> tuple[Path, Path]:
     """``(run_dir, checkpoint_path)`` for a run directory (or a ``.pt`` file) and ``checkpoint=``.
 
     ``checkpoint`` is ``best``, ``last``, a file name inside ``RUN_DIR/checkpoints`` or any path.
     When ``target`` is itself a ``.pt`` file, the run directory is the one it lies in (the parent
-    of ``checkpoints/``).
+    of ``checkpoints/``); a search's or a trial's directory stands for its best run (:func:`best_run`).
     """
     target = Path(target)
     if not target.exists():
@@ -61,7 +95,7 @@ def resolve_checkpoint(target: str | Path, checkpoint: str = "best") -> tuple[Pa
         parent = target.parent
         run_dir = parent.parent if parent.name == "checkpoints" else parent
         return run_dir, target
-    run_dir = target
+    run_dir = best_run(target)
     if checkpoint in CHECKPOINT_NAMES:
         path = run_dir / "checkpoints" / f"{checkpoint}.pt"
     else:

@@ -116,6 +116,20 @@ def test_trial_seeds_run_every_seed_and_return_their_aggregate(tmp_path, capsys)
     assert report.returncode == 0, report.stderr
     assert "6 runs in 2 groups" in report.stdout and "3/3" in report.stdout
 
+    # A trial is not a run: eval names its seed runs ...
+    refused = run_main(capsys, "eval", str(sweep / "1"), "episodes=1")
+    assert refused.returncode == 2 and "is a trial of 3 seed runs, not a run: give one of them" in refused.stderr
+    assert str(sweep / "1" / "seed_2") in refused.stderr and len(refused.stderr.strip().splitlines()) == 1
+    # ... and a search's directory stands for its best trial's best seed.
+    (sweep / "optimization_results.yaml").write_text(yaml.safe_dump(
+        {"name": "optuna", "direction": "maximize", "best_value": 1.0, "best_trial": {"number": 1, "job": 1}}))
+    values = json.loads((sweep / "1" / "trial.json").read_text())["values"]
+    best_seed = values.index(max(values))
+    evaluated = run_main(capsys, "eval", str(sweep), "episodes=1")
+    assert evaluated.returncode == 0, evaluated.stderr
+    assert f"its best seed run: {sweep / '1' / f'seed_{best_seed}'}" in evaluated.stdout
+    assert list((sweep / "1" / f"seed_{best_seed}").glob("eval_*.json"))
+
 
 def test_a_killed_optuna_sweep_continues_its_study(tmp_path):
     import optuna
@@ -271,6 +285,10 @@ def test_a_study_refuses_a_sweep_of_another_experiment(tmp_path, capsys):
     assert first.returncode == 0, first.stderr
     results = yaml.safe_load((sweep / "optimization_results.yaml").read_text())
     assert results["best_trial"]["number"] == 0 and results["best_trial"]["directory"] == str(sweep / "0")
+    assert results["direction"] == "maximize"
+    best = run_main(capsys, "eval", str(sweep), "episodes=1")  # the search's directory: its best trial
+    assert best.returncode == 0 and f"the search's best trial: {sweep / '0'}" in best.stdout, best.stderr
+    results = yaml.safe_load((sweep / "optimization_results.yaml").read_text())
     assert (sweep / "0" / "summary.json").exists()
     other = run_main(capsys, "train", "hparams_search=a2c_cartpole", *SMOKE, "env=acrobot", "total_steps=400",
                      "eval.every_steps=0", "hydra.sweeper.n_trials=2", f"hydra.sweep.dir={sweep}")

@@ -344,8 +344,8 @@ class OptunaSweeper(Sweeper):
 
         if len(self.directions) == 1:
             best = study.best_trial
-            results = {"name": "optuna", "study_name": study.study_name, "best_params": dict(best.params),
-                       "best_value": best.value, "best_trial": described(best)}
+            results = {"name": "optuna", "study_name": study.study_name, "direction": self.directions[0],
+                       "best_params": dict(best.params), "best_value": best.value, "best_trial": described(best)}
             log.info("best trial %d (job %s): value %s, parameters %s", best.number,
                      best.user_attrs.get(JOB, best.number), best.value, best.params)
         else:

@@ -223,8 +223,13 @@ class Trainer:
                                   "checkpoint": cfg.checkpoint.every_steps}, step)
         if self.is_main:
             self.run_log = RunLog(self.run_dir)  # first: the trackers say in it what they resolved
-            self.sinks = build_sinks(cfg, self.run_dir, step if resume_payload is not None else None,
-                                     self.saved_sinks)
+            try:
+                self.sinks = build_sinks(cfg, self.run_dir, step if resume_payload is not None else None,
+                                         self.saved_sinks)
+            except BaseException:  # a run refused here (a tracker not installed) keeps no log handler open
+                self.run_log.close()
+                self.run_log = None
+                raise
             self.progress = Progress(cfg.total_steps, cfg.progress, total_episodes=cfg.total_episodes)
             start = f"resumed at step {step:,}" if resume_payload is not None else "started"
             scaling = describe_scaled_lr(cfg, self.learner.workers)

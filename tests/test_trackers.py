@@ -336,6 +336,9 @@ def test_a_tracker_that_is_not_installed_is_a_config_error(name, monkeypatch, tm
     assert "\n" not in message and f"pip install 'rlgrad[{name}]'" in message
     assert exit_code(caught.value) == 2
     assert not (tmp_path / "run" / "metrics.csv").exists()
+    import logging
+
+    assert not logging.getLogger("rlgrad.run").handlers  # no train.log handler left behind for the next run
 
 
 def test_an_unknown_logger_is_refused():

@@ -338,7 +338,9 @@ def test_a_tracker_that_is_not_installed_is_a_config_error(name, monkeypatch, tm
     assert not (tmp_path / "run" / "metrics.csv").exists()
     import logging
 
-    assert not logging.getLogger("rlgrad.run").handlers  # no train.log handler left behind for the next run
+    left = [h for name in ("rlgrad", "rlgrad.run") for h in logging.getLogger(name).handlers
+            if isinstance(h, logging.FileHandler)]
+    assert not left  # no train.log handler left behind for the next run in the process
 
 
 def test_an_unknown_logger_is_refused():

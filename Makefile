@@ -23,6 +23,8 @@ $(STAMP): pyproject.toml $(LOCK)
 	# The CPU build of torch first, alone: any other torch request would pull a multi-GB CUDA build.
 	$(BIN)/python -m pip install --quiet --no-deps torch==2.13.0
 	$(BIN)/python -m pip install --quiet --no-deps -r $(LOCK)
+	# A venv made from an older lock keeps packages the new one dropped: they go.
+	$(BIN)/python tools/check_lock.py --surplus $(LOCK) | xargs -r $(BIN)/python -m pip uninstall --quiet -y
 	$(BIN)/python -m pip install --quiet --no-deps -e .
 	$(BIN)/python -m pip check
 	$(BIN)/python tools/check_lock.py $(LOCK)

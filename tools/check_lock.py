@@ -1,4 +1,5 @@
-"""Check that this environment holds exactly the lock file's packages: ``python tools/check_lock.py LOCK``.
+"""Check that this environment holds exactly the lock file's packages: ``python tools/check_lock.py LOCK``
+(``--surplus LOCK``: list the installed packages the lock does not name, for ``pip uninstall``).
 
 Exit 0 when every pinned package is installed at its pinned version and nothing else is (the
 project itself, installed editable, and pip's own tools aside); exit 1 with one line per
@@ -52,7 +53,15 @@ def differences(locked: dict[str, str], present: dict[str, str]) -> list[str]:
     return out
 
 
+def surplus(locked: dict[str, str], present: dict[str, str]) -> list[str]:
+    """Installed packages the lock does not name (what an older install of the venv left)."""
+    return sorted(set(present) - set(locked) - IGNORED - {"setuptools"})
+
+
 def main(argv: list[str]) -> int:
+    if len(argv) > 1 and argv[1] == "--surplus":  # names for pip uninstall, one per line
+        print("\n".join(surplus(pins(Path(argv[2] if len(argv) > 2 else "requirements/lock.txt")), installed())))
+        return 0
     lock = Path(argv[1] if len(argv) > 1 else "requirements/lock.txt")
     problems = differences(pins(lock), installed())
     for line in problems:

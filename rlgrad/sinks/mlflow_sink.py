@@ -113,6 +113,7 @@ class MlflowSink:
         for variable, value in FAIL_FAST.items():
             os.environ.setdefault(variable, value)
         quiet()
+        import mlflow
         from mlflow.entities import Param, RunTag
         from mlflow.tracking import MlflowClient
 
@@ -130,6 +131,7 @@ class MlflowSink:
             # Params cannot change once logged: a raised budget (total_steps) is kept as a tag.
             new = [Param(k, v) for k, v in params.items() if k not in logged]
             changed = [RunTag(f"resumed.{k}", v) for k, v in params.items() if k in logged and logged[k] != v]
+            name = self.client.get_experiment(run.info.experiment_id).name
         else:
             name = config.mlflow.experiment or os.environ.get("MLFLOW_EXPERIMENT_NAME") or DEFAULT_EXPERIMENT
             experiment = self.client.get_experiment_by_name(name)
@@ -143,10 +145,8 @@ class MlflowSink:
             run_id = run.info.run_id
             new, changed = [Param(k, v) for k, v in params.items()], []
         self.run_id = run_id
-        import mlflow
-
-        run_log.info("mlflow: run %s in experiment %s of %s", run_id,
-                 self.client.get_experiment(run.info.experiment_id).name, config.mlflow.tracking_uri or mlflow.get_tracking_uri())
+        run_log.info("mlflow: run %s in experiment %s of %s", run_id, name,
+                     config.mlflow.tracking_uri or mlflow.get_tracking_uri())
         for batch in chunks(new, 100):  # MLflow's limit of params per batch
             self.client.log_batch(run_id, params=batch)
         if changed:

@@ -21,7 +21,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from rlgrad.config import compose_config  # noqa: E402
+from rlgrad.config.compose import compose_config  # noqa: E402
 from rlgrad.train import train  # noqa: E402
 
 BENCH_OVERRIDES = [

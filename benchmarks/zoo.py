@@ -45,7 +45,7 @@ sys.path.insert(0, str(ROOT))
 
 from rlgrad.commands.eval import evaluate_run  # noqa: E402
 from rlgrad.commands.report import bootstrap_band, bootstrap_ci, common_grid, interpolate_curve, iqm  # noqa: E402
-from rlgrad.config import compose_config  # noqa: E402
+from rlgrad.config.compose import compose_config  # noqa: E402
 from rlgrad.train import train  # noqa: E402
 
 # rl-baselines3-zoo benchmark.md, A2C (one run each; the ± is over evaluation episodes).

@@ -20,7 +20,8 @@ from omegaconf import DictConfig, OmegaConf
 
 from rlgrad import checkpoint as ckpt
 from rlgrad.build import build_policy
-from rlgrad.config import TrainConfig, load_config
+from rlgrad.config.schema import TrainConfig
+from rlgrad.config.validate import load_config
 from rlgrad.envs import env_spaces
 from rlgrad.errors import CheckpointError, ConfigError, UserError
 from rlgrad.rundir import CONFIG as RUN_CONFIG

@@ -21,7 +21,7 @@ import numpy as np
 import torch
 
 from rlgrad.algos import Algorithm, make_algorithm
-from rlgrad.config import AlgoConfig, ModelConfig, TrainConfig
+from rlgrad.config.schema import AlgoConfig, ModelConfig, TrainConfig
 from rlgrad.envs import make_vec_env
 from rlgrad.errors import ConfigError
 from rlgrad.optim import Optimizer, lr_schedule
@@ -105,9 +105,8 @@ def describe_scaled_lr(config: TrainConfig, replicas: int) -> str:
 def build_policy(cfg: ModelConfig, observation_space: gym.Space, action_space: gym.Space,
                  algo: AlgoConfig | None = None) -> PolicyNetwork:
     """The policy of ``cfg``; with ``algo.normalize_reward`` it also keeps the return statistics."""
-    normalize_reward = bool(getattr(algo, "normalize_reward", False))
-    return PolicyNetwork(observation_space, action_space, cfg, normalize_reward=normalize_reward,
-                         reward_clip=getattr(algo, "reward_clip", 10.0))
+    reward_clip = algo.reward_normalization() if algo is not None else None
+    return PolicyNetwork(observation_space, action_space, cfg, reward_clip=reward_clip)
 
 
 def build_lr_schedule(config: TrainConfig, lr: float | None = None):

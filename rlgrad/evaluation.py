@@ -12,8 +12,9 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from rlgrad.config import EnvConfig
-from rlgrad.envs import EnvActions, make_vec_env
+from rlgrad.config.schema import EnvConfig
+from rlgrad.envs import make_vec_env
+from rlgrad.envs.actions import EnvActions
 
 MAX_EVAL_ENVS = 64
 

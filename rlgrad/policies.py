@@ -21,10 +21,11 @@ import torch
 from torch import Tensor, nn
 from torch.nn import functional as F
 
-from rlgrad.config import ModelConfig
+from rlgrad.config.schema import ModelConfig
 from rlgrad.distributions import CategoricalHead, StateDependentGaussianHead, check_observation_space, make_action_head
 from rlgrad.normalization import RunningNorm
 
+# Each of the schema's model.activation choices (rlgrad.config.schema.ACTIVATIONS), as a module.
 ACTIVATIONS = {
     "tanh": nn.Tanh,
     "relu": nn.ReLU,
@@ -55,15 +56,15 @@ def mlp(in_dim: int, widths: list[int], activation: str) -> nn.Sequential:
 
 
 class PolicyNetwork(nn.Module):
-    """``normalize_reward``: keep the running statistics of the discounted return here too
+    """``reward_clip`` (not None): keep the running statistics of the discounted return here too
     (``return_norm``, see :mod:`rlgrad.normalization`), for ``algo.normalize_reward``."""
 
     def __init__(self, observation_space: gym.Space, action_space: gym.Space, cfg: ModelConfig,
-                 normalize_reward: bool = False, reward_clip: float = 10.0):
+                 reward_clip: float | None = None):
         super().__init__()
         obs_dim = check_observation_space(observation_space)
         self.obs_norm = RunningNorm(obs_dim, cfg.obs_clip) if cfg.normalize_obs else None
-        self.return_norm = RunningNorm((), reward_clip) if normalize_reward else None
+        self.return_norm = RunningNorm((), reward_clip) if reward_clip is not None else None
         self.has_critic = cfg.critic
         self.shared = cfg.shared or not cfg.critic
         self.detach_critic = cfg.detach_critic

@@ -15,7 +15,8 @@ from typing import cast
 from omegaconf import DictConfig, OmegaConf
 
 from rlgrad import checkpoint
-from rlgrad.config import TrainConfig, load_config, to_container
+from rlgrad.config.schema import TrainConfig, to_container
+from rlgrad.config.validate import load_config
 from rlgrad.errors import ConfigError
 from rlgrad.rundir import CONFIG as RUN_CONFIG
 from rlgrad.train import resolve_run_config

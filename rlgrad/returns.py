@@ -59,6 +59,20 @@ def standardize(x: Tensor, eps: float = 1e-8) -> Tensor:
     return (x - x.mean()) / (x.std() + eps)
 
 
+def masked_standardize(x: Tensor, mask: Tensor, eps: float = 1e-8) -> Tensor:
+    """Zero mean, unit (population) standard deviation over the rows where ``mask`` holds (the
+    autoreset rows of a rollout do not count); the other rows are shifted and scaled alike.
+
+    >>> masked_standardize(torch.tensor([1.0, 3.0, 100.0]), torch.tensor([True, True, False]))[:2]
+    tensor([-1.0000,  1.0000])
+    """
+    weights = mask.to(x.dtype)
+    count = weights.sum().clamp_min(1.0)
+    mean = (x * weights).sum() / count
+    std = (((x - mean) ** 2) * weights).sum().div(count).sqrt()
+    return (x - mean) / (std + eps)
+
+
 def gae(
     rewards: Tensor,
     values: Tensor,

@@ -23,7 +23,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from rlgrad.envs import EnvActions
+from rlgrad.envs.actions import EnvActions
 from rlgrad.policies import PolicyNetwork
 
 

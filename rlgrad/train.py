@@ -13,7 +13,8 @@ from pathlib import Path
 from omegaconf import DictConfig
 
 from rlgrad import rundir
-from rlgrad.config import TrainConfig, load_config
+from rlgrad.config.schema import TrainConfig
+from rlgrad.config.validate import load_config
 from rlgrad.envs import resolve_vectorization
 from rlgrad.errors import UserError
 from rlgrad.parallel import torchrun

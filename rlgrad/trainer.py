@@ -32,7 +32,8 @@ from rlgrad.build import (
 )
 from rlgrad.checkpoint import CheckpointRotation, continue_command
 from rlgrad.checkpoint import load as load_checkpoint
-from rlgrad.config import TrainConfig, resolve_stop_return, to_container
+from rlgrad.config.schema import TrainConfig, to_container
+from rlgrad.config.validate import resolve_stop_return
 from rlgrad.errors import STOP_SIGNALS, CheckpointError, RunInterrupted, TrainingFailed
 from rlgrad.learner import Learner
 from rlgrad.progress import Progress

@@ -11,7 +11,8 @@ from pathlib import Path
 
 import pytest
 
-from rlgrad.config import CONFIG_DIR, compose_config  # noqa: F401  (re-exported for the tests)
+from rlgrad.config.compose import compose_config
+from rlgrad.config.schema import CONFIG_DIR  # noqa: F401  (re-exported for the tests)
 from rlgrad.sinks import WALL_COLUMNS
 
 ROOT = Path(__file__).resolve().parent.parent

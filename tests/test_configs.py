@@ -12,7 +12,9 @@ from omegaconf import OmegaConf
 
 from conftest import CONFIG_DIR, ROOT, compose_config, run_cli
 from rlgrad.build import build_policy
-from rlgrad.config import group_options, load_config, resolve_stop_return, to_container, validate
+from rlgrad.config.compose import group_options
+from rlgrad.config.schema import to_container
+from rlgrad.config.validate import load_config, resolve_stop_return, validate
 from rlgrad.envs import env_spaces
 
 ALGOS = group_options("algo")

@@ -47,7 +47,7 @@ import torch.distributed as dist
 
 from conftest import compose_config, read_csv
 from rlgrad.build import build_agent, build_optimizer
-from rlgrad.config import load_config
+from rlgrad.config.validate import load_config
 from rlgrad.envs.state import get_env_state
 from rlgrad.learner import Learner
 from rlgrad.parallel import hogwild

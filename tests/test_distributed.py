@@ -25,7 +25,7 @@ from conftest import ROOT, SMOKE, compose_config, learning_rows, read_csv
 from rlgrad import checkpoint
 from rlgrad.algos.actor_critic import ActorCritic
 from rlgrad.build import Agent, build_agent, build_optimizer, build_policy, seed_everything
-from rlgrad.config import load_config
+from rlgrad.config.validate import load_config
 from rlgrad.errors import ConfigError, PeerLost, WorkerFailed
 from rlgrad.learner import Learner
 from rlgrad.parallel import world as world_module

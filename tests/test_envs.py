@@ -14,7 +14,7 @@ import pytest
 import torch
 
 from conftest import ROOT, compose_config
-from rlgrad.config import EnvConfig
+from rlgrad.config.schema import EnvConfig
 from rlgrad.envs import envpool_backend, make_vec_env, resolve_vectorization
 from rlgrad.envs.state import get_env_state, set_env_state
 from rlgrad.errors import ConfigError
@@ -231,7 +231,7 @@ def test_auto_picks_the_fastest_backend_the_env_has(monkeypatch):
 
 
 def test_auto_imports_envpool_only_when_it_may_pick_it():
-    code = ("import sys; from rlgrad.config import EnvConfig; from rlgrad.envs import resolve_vectorization; "
+    code = ("import sys; from rlgrad.config.schema import EnvConfig; from rlgrad.envs import resolve_vectorization; "
             "picks = [resolve_vectorization(EnvConfig(id=i, name='x')) for i in ('CartPole-v1', 'rlgrad/Gridworld-v0')]; "
             "print(picks, 'envpool' in sys.modules)")
     out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=60)

@@ -6,7 +6,7 @@ import pytest
 import torch
 
 from conftest import compose_config
-from rlgrad.config import load_config
+from rlgrad.config.validate import load_config
 from rlgrad.train import train
 from rlgrad.trainer import build_trainer
 

@@ -13,7 +13,7 @@ from rlgrad import checkpoint
 from rlgrad.artifacts import load_trained_policy
 from rlgrad.build import build_agent
 from rlgrad.commands.export import export_run, exportable, random_observations, run_exported
-from rlgrad.config import load_config
+from rlgrad.config.validate import load_config
 from rlgrad.envs import make_vec_env
 from rlgrad.evaluation import Evaluator
 from rlgrad.normalization import RunningNorm, merge, moments

@@ -14,7 +14,7 @@ import torch
 from conftest import compose_config, learning_rows, run_cli, run_main, start_cli, summary_of, wait_for
 from rlgrad import checkpoint
 from rlgrad.atomic import PAUSE_ENV
-from rlgrad.config import load_config
+from rlgrad.config.validate import load_config
 from rlgrad.errors import CheckpointError, Diverged
 from rlgrad.learner import Learner
 from rlgrad.train import train

@@ -5,8 +5,8 @@ import numpy as np
 import torch
 
 from conftest import compose_config
-from rlgrad.config import ModelConfig
-from rlgrad.envs import EnvActions
+from rlgrad.config.schema import ModelConfig
+from rlgrad.envs.actions import EnvActions
 from rlgrad.policies import PolicyNetwork
 from rlgrad.rollout import Collector
 from rlgrad.train import train

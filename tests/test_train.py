@@ -138,7 +138,11 @@ def test_cli_help_lists_commands_and_groups():
     assert all(group in train_help.stdout for group in ("algo:", "env:", "model:"))
     # Only what a user chooses from: not the schema nodes, nor the tuned files the options pick themselves.
     assert "schema/algo" not in train_help.stdout and "tuned:" not in train_help.stdout
-    assert "total_episodes: null" in train_help.stdout
+    # Every key with its default and help text, from the schema's metadata (the chosen algorithm's keys first).
+    assert re.search(r"^  total_episodes=null +budget in training episodes", train_help.stdout, re.M)
+    assert re.search(r"^  model.activation=tanh +the trunk's activation \(one of: tanh, relu", train_help.stdout, re.M)
+    nstep_help = run_cli("train", "algo=reinforce", "--help")
+    assert re.search(r"^  algo.episodes_per_update=1 ", nstep_help.stdout, re.M)
     job = run_cli("train", "algo=reinforce", "--cfg", "job")
     assert job.returncode == 0 and "name: reinforce" in job.stdout
 
@@ -231,7 +235,7 @@ def test_the_outcome_shows_paths_from_where_the_command_started_under_hydra_job_
 
 def test_the_outcome_points_at_the_best_checkpoint_when_the_final_return_is_below_it(tmp_path, capsys):
     from rlgrad.commands.train import print_outcome
-    from rlgrad.config import load_config
+    from rlgrad.config.validate import load_config
 
     summary = {"status": "completed", "final_eval_return": -87.9, "final_eval_std": 20.0, "final_eval_length": 1000.0,
                "best_eval_return": 17.8, "solved_at_step": None, "env_steps": 100000, "episodes": 412,
@@ -246,7 +250,7 @@ def test_the_readme_shows_the_ending_that_make_train_prints(tmp_path, capsys, mo
     """README's sample ending of ``make train`` is what the CLI prints for those numbers."""
     from conftest import ROOT
     from rlgrad.commands.train import print_outcome
-    from rlgrad.config import load_config
+    from rlgrad.config.validate import load_config
 
     readme = (ROOT / "README.md").read_text()
     lines = readme.split("`make train` shows a progress bar", 1)[1].split("```\n", 2)[1].splitlines()

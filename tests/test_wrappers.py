@@ -8,7 +8,7 @@ import pytest
 from conftest import SMOKE, compose_config, learning_rows, run_main, summary_of
 from rlgrad import checkpoint
 from rlgrad.commands.eval import evaluate_run
-from rlgrad.config import load_config
+from rlgrad.config.validate import load_config
 from rlgrad.envs import make_env, make_vec_env
 from rlgrad.errors import ConfigError
 from rlgrad.train import train

@@ -1,30 +1,41 @@
-"""Algorithms differ only in how they collect (whole episodes vs n steps) and which returns they use.
+"""Algorithms differ in how they collect (whole episodes vs n steps), which returns they use and
+how many gradient steps they take from one batch.
 
-Each exposes ``collect() -> batch`` (no gradients) and ``losses(batch) -> dict of named terms``;
-the trainer owns the rest (optimizer step, logging, evaluation, checkpoints).
+Each exposes ``collect() -> batch`` (no gradients), ``minibatches(batch)`` (the batches of its
+gradient steps: the batch itself for one step) and ``losses(minibatch) -> dict of named terms``;
+the learner owns the rest (backward, exchange, clip, optimizer step), the trainer logging,
+evaluation and checkpoints. Importing this package registers every algorithm (``registry``).
 """
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from typing import Any, Protocol
 
-import torch
-
-from rlgrad.algos.actor_critic import ActorCritic
-from rlgrad.algos.reinforce import Reinforce
-from rlgrad.config import ActorCriticConfig, ReinforceConfig
+from rlgrad.algos import a2c, reinforce  # noqa: F401  (each registers itself)
+from rlgrad.algos.registry import ALGORITHMS, AlgorithmSpec, register
 from rlgrad.errors import ConfigError
+
+__all__ = ["ALGORITHMS", "Algorithm", "AlgorithmSpec", "make_algorithm", "register"]
 
 
 class Algorithm(Protocol):
-    """What a learner drives: ``collect() -> batch``, the batch's ``losses`` and its normalization
-    ``statistics``, and the state a checkpoint keeps."""
+    """What a learner drives: ``collect() -> batch``, its ``minibatches``, their ``losses``, the
+    batch's normalization ``statistics``, and the state a checkpoint keeps."""
+
+    shared_terms: tuple[str, ...]  # loss terms averaged over the world before keep_going sees them
 
     def collect(self, max_episodes: int | None = None) -> Any: ...
 
-    def losses(self, batch: Any) -> dict[str, torch.Tensor]: ...
+    def minibatches(self, batch: Any) -> Iterator[Any]: ...
 
-    def statistics(self, batch: Any) -> dict[str, torch.Tensor]: ...
+    def losses(self, batch: Any) -> dict[str, Any]: ...
+
+    def keep_going(self, shared: dict[str, float]) -> bool: ...
+
+    def update_terms(self) -> dict[str, float]: ...
+
+    def statistics(self, batch: Any) -> dict[str, Any]: ...
 
     def state_dict(self) -> dict: ...
 
@@ -32,12 +43,11 @@ class Algorithm(Protocol):
 
 
 def make_algorithm(cfg, policy, collector) -> Algorithm:
-    if isinstance(cfg, ReinforceConfig):
-        if policy.has_critic:
-            raise ConfigError("algo=reinforce trains a policy-only network: use model=mlp (or model.critic=false)")
-        return Reinforce(cfg, policy, collector)
-    if isinstance(cfg, ActorCriticConfig):
-        if not policy.has_critic:
-            raise ConfigError(f"algo={cfg.name} needs a critic: use model=actor_critic (or model.critic=true)")
-        return ActorCritic(cfg, policy, collector)
-    raise ConfigError(f"unknown algorithm config {type(cfg).__name__}")
+    spec = ALGORITHMS.get(cfg.name)
+    if spec is None:
+        raise ConfigError(f"unknown algo '{cfg.name}': choose one of {', '.join(sorted(ALGORITHMS))}")
+    if spec.critic and not policy.has_critic:
+        raise ConfigError(f"algo={cfg.name} needs a critic: use model=actor_critic (or model.critic=true)")
+    if not spec.critic and policy.has_critic:
+        raise ConfigError(f"algo={cfg.name} trains a policy-only network: use model=mlp (or model.critic=false)")
+    return spec.make(cfg, policy, collector)

@@ -2,14 +2,41 @@
 
 from __future__ import annotations
 
-import torch
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
-from rlgrad import losses, returns
-from rlgrad.config import ReinforceConfig
-from rlgrad.rollout import Collector, EpisodeBatch
+from rlgrad.algos.base import OneGradientStep
+from rlgrad.algos.registry import AlgorithmSpec, register
+from rlgrad.config.schema import AlgoConfig, key, need
+from rlgrad.lazy import lazy_import
+
+if TYPE_CHECKING:
+    import torch
+
+    from rlgrad import losses, returns
+    from rlgrad.rollout import Collector, EpisodeBatch
+else:  # composing a config imports this module: torch comes with the first update
+    torch, losses, returns = lazy_import("torch"), lazy_import("rlgrad.losses"), lazy_import("rlgrad.returns")
 
 
-class Reinforce:
+@dataclass
+class ReinforceConfig(AlgoConfig):
+    """The book's CartPole settings."""
+
+    lr: float = key(0.0009, "learning rate")
+    optimizer: str = key("adam", "adam | rmsprop", choices=("adam", "rmsprop"))
+    max_grad_norm: float | None = key(None, "clip the global gradient norm to this; null: no clipping")
+    episodes_per_update: int = key(1, "whole episodes per update (rounded up to whole rounds of env.num_envs)")
+    returns: str = key("reward_to_go", "reward_to_go (discounted G_t from step t) | book (the book's "
+                       "discount_rewards: gamma^t x the undiscounted reward-to-go, scaled to max 1)", choices=("reward_to_go", "book"))
+    normalize_returns: bool = key(False, "standardize G_t over the update's batch")
+
+    def check(self) -> None:
+        super().check()
+        need(self.episodes_per_update >= 1, "algo.episodes_per_update", self.episodes_per_update, ">= 1")
+
+
+class Reinforce(OneGradientStep):
     def __init__(self, cfg: ReinforceConfig, policy, collector: Collector):
         self.cfg = cfg
         self.policy = policy
@@ -45,3 +72,7 @@ class Reinforce:
         dist, _ = self.policy(torch.cat(batch.obs))
         log_probs = dist.log_prob(torch.cat(batch.actions))
         return losses.reinforce_loss(log_probs, self.episode_returns(batch), len(batch.rewards))
+
+
+register(AlgorithmSpec("reinforce", ReinforceConfig, Reinforce, critic=False,
+                       summary="Monte Carlo policy gradient over whole episodes: -sum_t G_t log pi(a_t|s_t)"))

@@ -26,7 +26,8 @@ import torch
 from rlgrad.artifacts import load_trained_policy
 from rlgrad.build import eval_seed, resolve_device
 from rlgrad.commands import CommandSpec, Key, parse_key_values
-from rlgrad.envs import EnvActions, make_env
+from rlgrad.envs import make_env
+from rlgrad.envs.actions import EnvActions
 from rlgrad.errors import UserError
 from rlgrad.evaluation import Evaluator
 

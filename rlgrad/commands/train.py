@@ -24,7 +24,10 @@ from omegaconf import DictConfig
 from rlgrad import rundir
 from rlgrad.atomic import atomic_write
 from rlgrad.commands.report import iqm
-from rlgrad.config import CONFIG_DIR, env_spec, group_options, suggest_key, validate
+from rlgrad.config.compose import group_options
+from rlgrad.config.schema import CONFIG_DIR
+from rlgrad.config.validate import suggest_key, validate
+from rlgrad.envs.spec import env_spec
 from rlgrad.errors import (
     ConfigError,
     RunDirError,

@@ -1,8 +1,8 @@
 # rlgrad train: the defaults list's order is the override order (later entries win).
-# Every key and its default is in rlgrad/config.py (the schema, first below); an option file of a
+# Every key and its default is in rlgrad/config/schema.py and each algorithm's module (the schema, first below); an option file of a
 # group states only what choosing it changes. Command-line overrides win over all of them.
 defaults:
-  - train_schema        # rlgrad/config.py: every key, typed, with its default
+  - train_schema        # rlgrad/config/schema.py: every key, typed, with its default
   - env: cartpole
   - model: actor_critic
   - parallel: none
@@ -36,9 +36,9 @@ hydra:
         rlgrad train algo=reinforce env=acrobot seed=3 algo.lr=3e-4
         rlgrad train -m algo=a2c,nstep seed=0,1,2
     footer: |
-      See README.md for every key.
+      Every key is documented in docs/configuration.md.
     # Hydra's own template lists every group it finds, internal ones too (schema/algo, tuned):
-    # this one lists the groups a user chooses from (rlgrad/config.py GROUPS).
+    # this one lists the groups a user chooses from (rlgrad/config/schema.py GROUPS).
     template: |
       ${hydra.help.header}
       == Configuration groups ==
@@ -46,9 +46,10 @@ hydra:
 
       ${rlgrad.config_groups:}
 
-      == Config ==
-      Override anything in the config (foo.bar=value)
+      == Keys ==
+      Override any key (key=value); the defaults below are the schema's (an option may change
+      them: rlgrad train algo=nstep --cfg job prints the composed config)
 
-      $CONFIG
+      ${rlgrad.keys_help:${algo.name}}
 
       ${hydra.help.footer}

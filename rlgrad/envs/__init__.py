@@ -2,14 +2,12 @@
 
 from __future__ import annotations
 
-from typing import cast
-
 import gymnasium as gym
 import numpy as np
-import torch
 
-from rlgrad.config import EnvConfig, env_spec, env_wrappers
+from rlgrad.config.schema import EnvConfig
 from rlgrad.envs import envpool_backend
+from rlgrad.envs.spec import env_spec, env_wrappers
 from rlgrad.errors import ConfigError
 
 _VECTORIZATION_MODES = {"sync": "sync", "async": "async", "vector": "vector_entry_point"}
@@ -130,20 +128,3 @@ def make_env(cfg: EnvConfig, render_mode: str | None = None) -> gym.Env:
     for cls, options in env_wrappers(cfg):
         env = _wrapper_maker(cls, options)(env)
     return env
-
-
-class EnvActions:
-    """Policy actions -> what a vector env takes: Gaussian samples are clipped to the bounds
-    (the policy keeps the log-probability of the unclipped sample)."""
-
-    def __init__(self, action_space: gym.Space):
-        self.discrete = isinstance(action_space, gym.spaces.Discrete)
-        box = cast(gym.spaces.Box, action_space)  # when not Discrete: the policies take no other action space
-        self.low = None if self.discrete else torch.as_tensor(box.low, dtype=torch.float32)
-        self.high = None if self.discrete else torch.as_tensor(box.high, dtype=torch.float32)
-
-    def __call__(self, actions: torch.Tensor) -> np.ndarray:
-        actions = actions.cpu()
-        if self.discrete:
-            return actions.numpy()
-        return torch.clamp(actions, self.low, self.high).numpy()

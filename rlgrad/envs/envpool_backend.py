@@ -35,7 +35,7 @@ import numpy as np
 from gymnasium.vector import AutoresetMode
 from gymnasium.vector.utils import batch_space
 
-from rlgrad.config import EnvConfig
+from rlgrad.config.schema import EnvConfig
 from rlgrad.errors import ConfigError
 
 if TYPE_CHECKING:

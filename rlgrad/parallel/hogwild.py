@@ -38,7 +38,7 @@ from rlgrad.build import (
     resolve_device,
     seed_everything,
 )
-from rlgrad.config import TrainConfig
+from rlgrad.config.schema import TrainConfig
 from rlgrad.envs import env_spaces
 from rlgrad.errors import STOP_SIGNALS, ConfigError, RunInterrupted, WorkerFailed
 from rlgrad.learner import Learner

@@ -5,7 +5,7 @@ from __future__ import annotations
 import logging
 from pathlib import Path
 
-from rlgrad.config import TrainConfig
+from rlgrad.config.schema import TrainConfig
 from rlgrad.errors import ConfigError
 from rlgrad.parallel import hogwild, sync, torchrun
 from rlgrad.parallel.workers import warn_if_oversubscribed

@@ -24,7 +24,7 @@ import torch.multiprocessing as mp
 
 from rlgrad import rundir
 from rlgrad.build import resolve_device
-from rlgrad.config import TrainConfig, to_container
+from rlgrad.config.schema import TrainConfig, to_container
 from rlgrad.errors import RunInterrupted, WorkerFailed
 from rlgrad.parallel.workers import (
     WorkerGroup,

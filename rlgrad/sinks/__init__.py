@@ -20,7 +20,7 @@ import sys
 import threading
 from pathlib import Path
 
-from rlgrad.config import to_container
+from rlgrad.config.schema import to_container
 from rlgrad.errors import ConfigError, TrainingFailed
 
 log = logging.getLogger("rlgrad")

@@ -3,7 +3,7 @@
 # did not end (N=1 fully online; large N approaches Monte Carlo). What differs from algo=a2c:
 # longer rollouts, plain n-step returns (gae_lambda 1), a lower lr and fewer envs.
 defaults:
-  - /schema/algo/actor_critic@algo
+  - /schema/algo/nstep@algo
   - _self_
 
 algo:

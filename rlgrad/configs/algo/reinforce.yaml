@@ -1,5 +1,5 @@
 # @package _global_
-# REINFORCE with the book's CartPole settings (the schema's ReinforceConfig: Adam, lr 0.0009,
+# REINFORCE with the book's CartPole settings (rlgrad/algos/reinforce.py ReinforceConfig: Adam, lr 0.0009,
 # gamma 0.99, one episode per update), on the book's policy-only network and one env.
 defaults:
   - /schema/algo/reinforce@algo

@@ -1,0 +1,22 @@
+"""What an algorithm that takes one gradient step per batch leaves to its defaults."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from typing import Any
+
+
+class OneGradientStep:
+    """One gradient step per collected batch, stopped by nothing (REINFORCE, A2C, n-step)."""
+
+    shared_terms: tuple[str, ...] = ()
+
+    def minibatches(self, batch: Any) -> Iterator[Any]:
+        yield batch
+
+    def keep_going(self, shared: dict[str, float]) -> bool:
+        return True
+
+    def update_terms(self) -> dict[str, float]:
+        """Terms the update logs beyond each step's losses (PPO: its epochs)."""
+        return {}

@@ -1,0 +1,252 @@
+"""The schema: every key of a run's config, typed, with its default, help text and allowed values.
+
+Each key is stated once, here (or, for an algorithm's own keys, in its module under
+``rlgrad/algos/``) with :func:`key`: the default, one line of help and, where the key takes named
+values, its choices. ``rlgrad train --help``, the documentation's configuration reference,
+validation and the suggestions for a misspelled key all read this metadata. (OmegaConf's
+structured configs take no ``Literal`` types, so the choices live in the metadata.)
+
+A YAML option file under ``rlgrad/configs/`` states only what choosing that option changes.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from omegaconf import MISSING
+
+from rlgrad.errors import ConfigError
+
+CONFIG_DIR = Path(__file__).resolve().parent.parent / "configs"
+
+
+def key(default: Any = MISSING, help: str = "", choices: tuple = (), factory: Any = None) -> Any:  # noqa: A002
+    """A schema field: ``default`` (or ``factory()`` for lists and dicts), its ``help`` and, for a key
+    that takes named values, its ``choices``."""
+    metadata = {"help": help, "choices": tuple(choices)}
+    if factory is not None:
+        return field(default_factory=factory, metadata=metadata)
+    return field(default=default, metadata=metadata)
+
+
+def need(ok: bool, name: str, value: Any, rule: str) -> None:
+    """A value check: a one-line ConfigError naming the key, the value and the rule."""
+    if not ok:
+        raise ConfigError(f"{name}={value!r} is invalid: it must be {rule}")
+
+
+@dataclass
+class EnvConfig:
+    id: str = key(help="any registered gymnasium id (an env option sets it); module:id imports the module first, "
+                       "as gymnasium.make does (recorded as env.imports=[module] and the id)")
+    imports: list[str] = key(factory=list, help="modules imported before env.id is looked up: packages that register "
+                             "envs of their own (rl-zoo's --gym-packages); recorded, so rlgrad eval and resume= "
+                             "import them again")
+    name: str | None = key(None, "short name in the run directory's path; null: from the id (CartPole-v1: cartpole)")
+    num_envs: int = key(16, "parallel copies stepped together (one batched forward per step)")
+    vectorization: str = key("auto", "auto (recorded as what it picked) | vector (the env's own numpy-vectorized "
+                             "version) | envpool (C++ batched envs, the fast extra) | sync (one process) | async "
+                             "(a process per env)", choices=("auto", "vector", "envpool", "sync", "async"))
+    max_episode_steps: int | None = key(None, "time limit; null keeps the env's registered limit")
+    solved: float | None = key(None, "the return that counts as solving it (stop_return=solved); null: the "
+                               "gymnasium spec's reward_threshold, or rlgrad's own for ids whose spec has none")
+    kwargs: dict[str, Any] = key(factory=dict, help="passed to gymnasium.make (env.kwargs.continuous=true adds one)")
+    wrappers: list[Any] = key(factory=list, help="gymnasium wrappers applied to each env copy, in order: names "
+                              "(FlattenObservation) or {name: {kwarg: value}}; rlgrad eval applies them too")
+
+
+ACTIVATIONS = ("tanh", "relu", "leaky_relu", "elu", "gelu")  # rlgrad.policies maps each to its module
+
+
+@dataclass
+class ModelConfig:
+    name: str = key("actor_critic", "the model option this config came from (model=mlp | actor_critic)")
+    hidden: list[int] = key(factory=lambda: [64, 64], help="trunk layer widths")
+    activation: str = key("tanh", "the trunk's activation", choices=ACTIVATIONS)
+    critic: bool = key(True, "add a value head (actor-critic); false: policy only")
+    shared: bool = key(True, "actor and critic share the trunk; false: two separate networks")
+    critic_hidden: list[int] = key(factory=lambda: [64], help="the critic head's own layers")
+    critic_activation: str = key("none", "none | tanh (the book squashes V(s) with tanh)", choices=("none", "tanh"))
+    detach_critic: bool = key(False, "stop the critic's gradient at the shared trunk")
+    init: str = key("orthogonal", "orthogonal (CleanRL's and SB3's gains) | default (torch's)",
+                    choices=("orthogonal", "default"))
+    log_std_init: float = key(0.0, "Gaussian policies: initial log standard deviation (with sde: of each noise "
+                              "weight)")
+    sde: bool = key(False, "Box actions: generalized state-dependent exploration (gSDE): the noise is features @ W, "
+                    "W drawn per env at each rollout and held through it (SB3's use_sde, sde_sample_freq=-1)")
+    normalize_obs: bool = key(False, "standardize observations with running statistics kept inside the policy "
+                              "(saved with the weights, frozen in evaluation, folded into exports)")
+    obs_clip: float = key(10.0, "normalized observations are clipped to +-obs_clip")
+
+    def check(self) -> None:
+        need(len(self.hidden) >= 1 and all(h >= 1 for h in self.hidden), "model.hidden", self.hidden,
+             "a non-empty list of positive widths, for example model.hidden=[64,64]")
+        need(all(h >= 1 for h in self.critic_hidden), "model.critic_hidden", self.critic_hidden,
+             "a list of positive widths")
+        need(self.obs_clip > 0, "model.obs_clip", self.obs_clip, "> 0")
+
+
+@dataclass
+class AlgoConfig:
+    """The keys every algorithm has; each algorithm's module subclasses it with its own."""
+
+    name: str = key(help="the algorithm (rlgrad/algos/: one module each)")
+    lr: float = key(2e-3, "learning rate")
+    lr_schedule: str = key("constant", "constant | linear (from lr down to 0 at total_steps: the zoo's lin_<lr>)",
+                           choices=("constant", "linear"))
+    gamma: float = key(0.99, "discount factor")
+    optimizer: str = key("rmsprop", "adam | rmsprop (alpha 0.99, eps 1e-5: Stable-Baselines3's A2C)",
+                         choices=("adam", "rmsprop"))
+    max_grad_norm: float | None = key(0.5, "clip the global gradient norm to this; null: no clipping")
+
+    def check(self) -> None:
+        """Range checks that types cannot express; an algorithm adds its own keys' checks."""
+        need(self.lr > 0, "algo.lr", self.lr, "> 0 (for example algo.lr=3e-4)")
+        need(0 < self.gamma <= 1, "algo.gamma", self.gamma, "in (0, 1] (for example algo.gamma=0.99)")
+        if self.max_grad_norm is not None:
+            need(self.max_grad_norm > 0, "algo.max_grad_norm", self.max_grad_norm, "> 0, or null for no clipping")
+
+    def settle(self, config: TrainConfig) -> None:
+        """Before the checks: what choosing this algorithm sets elsewhere in ``config`` (nothing here)."""
+
+    def reward_normalization(self) -> float | None:
+        """The clip of ``algo.normalize_reward``'s scaled rewards if the algorithm normalizes them, else None."""
+        return None
+
+
+@dataclass
+class ParallelConfig:
+    mode: str = key("none", "none (one process) | sync (averaged gradients) | async (Hogwild, shared model)",
+                    choices=("none", "sync", "async"))
+    workers: int = key(1, "learning processes, each with env.num_envs envs; torchrun's world size wins")
+    start_method: str = key("auto", "how this machine's workers start: auto (fork for CPU workers on Linux: they "
+                            "inherit the imported torch; spawn otherwise) | fork | spawn",
+                            choices=("auto", "fork", "spawn"))
+    lr_scaling: str = key("none", "sync runs average the gradients of W times the samples: algo.lr is multiplied by "
+                          "sqrt(W) (parallel=sync sets it), W (linear) or 1 (none)",
+                          choices=("none", "sqrt", "linear"))
+
+
+@dataclass
+class LoggerConfig:
+    csv: bool = key(False, "metrics.csv, eval.csv, episodes.csv (switched on by choosing it: logger=[csv,...])")
+    tensorboard: bool = key(False, "TensorBoard event files in tb/")
+    mlflow: bool = key(False, "an MLflow run (the mlflow extra); settings under mlflow.*")
+    wandb: bool = key(False, "a Weights & Biases run (the wandb extra); settings under wandb.*")
+    strict: bool = key(False, "a tracker that fails stops the run (default: one warning, the other sinks go on)")
+
+
+@dataclass
+class MlflowConfig:
+    tracking_uri: str | None = key(None, "null: MLFLOW_TRACKING_URI, else mlflow's default store")
+    experiment: str | None = key(None, "null: MLFLOW_EXPERIMENT_NAME, else rlgrad")
+
+
+@dataclass
+class WandbConfig:
+    project: str | None = key(None, "null: WANDB_PROJECT, else rlgrad")
+    entity: str | None = key(None, "a team or user; null: WANDB_ENTITY")
+    group: str | None = key(None, "W&B's run group; null: the sweep variant (algo, env and the swept values)")
+    tags: list[str] = key(factory=list, help="W&B run tags")
+    mode: str | None = key(None, "online | offline (files kept, synced later with wandb sync) | disabled; null: "
+                           "WANDB_MODE", choices=("online", "offline", "disabled"))
+    dir: str | None = key(None, "where W&B writes its files (a wandb/ folder in it); null: WANDB_DIR, else the run "
+                          "directory")
+
+
+@dataclass
+class EvalConfig:
+    every_steps: int = key(5000, "env steps between evaluations (0: only at the end)")
+    episodes: int = key(20, "episodes per evaluation")
+    deterministic: bool = key(True, "argmax / mean action; false samples like training")
+
+
+@dataclass
+class CheckpointConfig:
+    every_steps: int = key(50_000, "env steps between periodic checkpoints (0: only at the end)")
+    keep: int = key(3, "periodic step_<n>.pt files kept beside last.pt and best.pt")
+
+
+SUMMARY_METRICS = ("best_eval_return", "final_eval_return", "solved_at_step", "env_steps", "wall_seconds")
+
+
+@dataclass
+class TrainConfig:
+    algo: Any = key(None, "the algorithm's keys (one schema per algorithm, picked by algo.name)")
+    env: EnvConfig = key(factory=EnvConfig, help="the environment")
+    model: ModelConfig = key(factory=ModelConfig, help="the policy network")
+    parallel: ParallelConfig = key(factory=ParallelConfig, help="the process layout")
+    logger: LoggerConfig = key(factory=LoggerConfig, help="where metrics go")
+    mlflow: MlflowConfig = key(factory=MlflowConfig, help="MLflow settings (logger=[...,mlflow])")
+    wandb: WandbConfig = key(factory=WandbConfig, help="Weights & Biases settings (logger=[...,wandb])")
+    eval: EvalConfig = key(factory=EvalConfig, help="periodic evaluation")
+    checkpoint: CheckpointConfig = key(factory=CheckpointConfig, help="checkpoints")
+    seed: int = key(0, "seeds python, numpy, torch and the envs (0 is a valid seed)")
+    total_steps: int = key(500_000, "budget in env steps (all workers together)")
+    total_episodes: int | None = key(None, "budget in training episodes (all workers together); null: none")
+    stop_return: Any = key(None, "stop early at this evaluation return: a number, solved (env.solved) or null (never)")
+    log_every_steps: int = key(2000, "env steps between rows of metrics.csv")
+    torch_threads: int = key(1, "small nets run fastest on one thread; also keeps sweeps from oversubscribing")
+    device: str = key("cpu", "cpu | cuda | auto", choices=("cpu", "cuda", "auto"))
+    resume: str | None = key(None, "a run directory to continue")
+    resume_new_episodes: bool = key(False, "resume= of a run whose envs could not be saved (envpool, Box2D): "
+                                    "continue with new episodes instead of refusing")
+    overwrite: bool = key(False, "train into a directory that already holds a run, replacing it; false: refused, "
+                          "naming the run and resume= to continue it")
+    optimized_metric: str | None = key(None, "summary field returned to sweepers (Optuna)", choices=SUMMARY_METRICS)
+    trial_seeds: int = key(1, "seeds per sweep job: seed..seed+N-1, each a run directory seed_<s>/, aggregated by "
+                           "trial_aggregate")
+    trial_aggregate: str = key("mean", "how a trial's seeds combine into optimized_metric",
+                               choices=("mean", "iqm", "min"))
+    progress: str = key("auto", "auto (bar on a terminal, log lines otherwise) | bar | log | none",
+                        choices=("auto", "bar", "log", "none"))
+
+
+# Config groups a user chooses from (rlgrad train --help lists these, not the internal ones).
+GROUPS = ("algo", "env", "model", "parallel", "logger", "experiment", "hparams_search")
+# Config groups whose option a plain mapping names through one of its keys (load_config).
+GROUP_KEYS = {"algo": "name", "env": "name", "model": "name", "parallel": "mode"}
+OPEN_KEYS = ("env.kwargs", "env.wrappers")  # mappings of the user's own keys (see compose.register_schema)
+
+
+@dataclass(frozen=True)
+class KeyDoc:
+    """One key as ``--help`` and the configuration reference show it."""
+
+    key: str
+    type: str
+    default: Any
+    help: str
+    choices: tuple
+
+
+def _type_name(annotation: Any) -> str:
+    return str(annotation).replace("typing.", "").replace("NoneType", "None")
+
+
+def key_docs(schema: type, prefix: str = "") -> list[KeyDoc]:
+    """Every leaf key of a schema dataclass (nested sections walked; ``algo`` left out: each
+    algorithm's schema is documented on its own)."""
+    docs = []
+    for f in dataclasses.fields(schema):
+        nested = f.default_factory if f.default_factory is not dataclasses.MISSING else None
+        if nested is not None and dataclasses.is_dataclass(nested):
+            docs += key_docs(nested, f"{prefix}{f.name}.")  # type: ignore[arg-type]  # a dataclass class
+        elif f.name != "algo" or prefix:
+            default = nested() if nested is not None else (None if f.default is MISSING else f.default)
+            docs.append(KeyDoc(prefix + f.name, _type_name(f.type), default, f.metadata.get("help", ""),
+                               f.metadata.get("choices", ())))
+    return docs
+
+
+def schema_keys(schema: type, prefix: str = "") -> list[str]:
+    """Every dotted key of a schema dataclass (nested dataclasses walked; ``algo`` left out)."""
+    return [doc.key for doc in key_docs(schema, prefix)]
+
+
+def to_container(config: TrainConfig) -> dict:
+    """Plain dict (str, int, float, list, dict, None): what checkpoints and summaries store."""
+    return dataclasses.asdict(config)

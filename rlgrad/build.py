@@ -73,7 +73,7 @@ def eval_seed(seed: int, index: int) -> int:
 
 def build_optimizer(cfg: AlgoConfig, params, state=None, lr: float | None = None) -> Optimizer:
     """``lr``: the base rate if not ``cfg.lr`` (a sync run's :func:`scaled_lr`)."""
-    return Optimizer(params, cfg.optimizer, cfg.lr if lr is None else lr, state=state)
+    return Optimizer(params, cfg.optimizer, cfg.lr if lr is None else lr, state=state, eps=cfg.optimizer_eps)
 
 
 def scaled_lr(config: TrainConfig, replicas: int) -> float:
@@ -139,7 +139,7 @@ def build_agent(config: TrainConfig, rank: int = 0, device: torch.device | None 
             policy = build_policy(config.model, envs.single_observation_space, envs.single_action_space,
                                   config.algo).to(device)
         collector = Collector(envs, policy, env_seed(config.seed, rank, config.env.num_envs), device)
-        algorithm = make_algorithm(config.algo, policy, collector)
+        algorithm = make_algorithm(config.algo, policy, collector, config)
     except BaseException:
         envs.close()
         raise

@@ -1,4 +1,4 @@
-"""The one update step: collect -> losses -> backward -> exchange -> clip -> check -> step -> UpdateStats.
+"""The one update step: collect, then per minibatch losses -> backward -> exchange -> clip -> check -> step.
 
 A single process, every sync rank and every Hogwild worker run this same :meth:`Learner.update`;
 they differ only in their world (what ``exchange`` does with the gradients) and, for Hogwild, in
@@ -69,7 +69,11 @@ class Learner:
         """Called once before the first update (the Hogwild launcher starts its workers here)."""
 
     def update(self, at_step: int = 0, stop: bool = False, episodes_left: int | None = None) -> UpdateStats:
-        """One update; ``stop``: this process asks to stop (the returned ``stop`` is the world's);
+        """One update: collect a batch, then one gradient step per minibatch the algorithm gives
+        (one for REINFORCE and A2C; PPO's epochs of minibatches), each ``losses -> backward ->
+        exchange -> clip -> check -> step``.
+
+        ``stop``: this process asks to stop (the returned ``stop`` is the world's);
         ``episodes_left``: the run's episode budget left, over the world (None: no such budget).
         This rank collects at most its :func:`episode_share` of it (an algorithm that collects
         whole episodes stops there; one that collects n steps cannot, and ignores it)."""
@@ -77,28 +81,51 @@ class Learner:
         self.optimizer.lr = self.lr_at(at_step)
         most = None if episodes_left is None else episode_share(episodes_left, self.world.size, self.world.rank)
         batch = algorithm.collect(max_episodes=most)
-        terms = algorithm.losses(batch)
-        loss = terms.pop("loss")
-        self.optimizer.zero_grad(set_to_none=True)
-        loss.backward()
         local = UpdateStats(steps=batch.steps, updates=1, returns=list(batch.episodes.returns),
                             lengths=list(batch.episodes.lengths), workers=[self.rank] * len(batch.episodes.returns),
                             stop=stop)
-        data = algorithm.statistics(batch)  # for the normalization statistics, added after the step
+        data = algorithm.statistics(batch)  # for the normalization statistics, added after the last step
         names = sorted(data)
         packed = [moments(data[name]) for name in names]
-        stats, summed = self.world.exchange(self.optimizer.grad, local, torch.cat(packed) if packed else None)
-        grad_norm = self.optimizer.clip_grad_norm(self.max_norm)
-        values = {"loss": float(loss.detach()), **{k: float(v) for k, v in terms.items()}, "grad_norm": float(grad_norm),
-                  "lr": self.optimizer.lr}
-        check_finite(values, f"at step {at_step}" + (f" in worker {self.rank}" if self.rank else ""))
-        self.optimizer.step()
-        if packed:
-            assert summed is not None  # the world sums what it is given
+        moments_size = sum(p.numel() for p in packed)
+        where = f"at step {at_step}" + (f" in worker {self.rank}" if self.rank else "")
+        stats, summed_moments = local, None
+        totals: dict[str, float] = {}
+        evaluated = 0
+        for minibatch in algorithm.minibatches(batch, at_step, self.world):
+            terms = algorithm.losses(minibatch)
+            loss = terms.pop("loss")
+            self.optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            shared_names = [name for name in algorithm.shared_terms if name in terms]
+            # The batch's steps, episodes and moments cross with the first step's gradients only.
+            first = evaluated == 0
+            extra = [*(packed if first else []), *([torch.tensor([float(terms[n]) for n in shared_names],
+                                                                 dtype=torch.float64)] if shared_names else [])]
+            exchanged, summed = self.world.exchange(self.optimizer.grad, local if first else UpdateStats(),
+                                                    torch.cat(extra) if extra else None)
+            if first:
+                stats = exchanged
+                summed_moments = summed[:moments_size] if packed and summed is not None else None
+            shared = {} if summed is None else dict(zip(
+                shared_names, (summed[moments_size if first else 0:] / self.world.size).tolist(), strict=True))
+            grad_norm = self.optimizer.clip_grad_norm(self.max_norm)
+            values = {"loss": float(loss.detach()), **{k: float(v) for k, v in terms.items()},
+                      "grad_norm": float(grad_norm)}
+            check_finite(values, where)
+            evaluated += 1
+            for name, value in values.items():
+                totals[name] = totals.get(name, 0.0) + value
+            if not algorithm.keep_going(shared):  # PPO's target_kl: this step is not taken, the epochs end
+                break
+            self.optimizer.step()
+        if summed_moments is not None:
             with self.stats_lock:  # the update learned with the statistics it acted with: now add its data
-                for name, part in zip(names, torch.split(summed, [p.numel() for p in packed]), strict=True):
+                for name, part in zip(names, torch.split(summed_moments, [p.numel() for p in packed]), strict=True):
                     getattr(self.policy, name).add(part)
-        stats.terms = values
+        # One step logs its own terms; several log their means (x / 1 is x: one step's are unchanged).
+        stats.terms = {**{name: total / evaluated for name, total in totals.items()}, "lr": self.optimizer.lr,
+                       **algorithm.update_terms()}
         return stats
 
     def eval_policy(self) -> torch.nn.Module:

@@ -84,3 +84,58 @@ def explained_variance(values: Tensor, returns: Tensor, mask: Tensor | None = No
     if var_returns <= torch.finfo(returns.dtype).eps * (returns ** 2 * weights).sum():
         return returns.new_tensor(float("nan"))
     return 1.0 - variance(returns - values) / var_returns
+
+
+def ppo_loss(
+    log_probs: Tensor,
+    old_log_probs: Tensor,
+    entropy: Tensor,
+    values: Tensor,
+    old_values: Tensor,
+    returns: Tensor,
+    advantages: Tensor,
+    weights: Tensor,
+    clip_range: float,
+    clip_range_vf: float | None,
+    value_coef: float,
+    entropy_coef: float,
+) -> dict[str, Tensor]:
+    """PPO's clipped surrogate (Schulman et al. 2017, eq. 7) with A2C's critic and entropy terms.
+
+    ``ratio = pi(a|s) / pi_old(a|s)``; actor ``max(-A * ratio, -A * clip(ratio, 1 - eps, 1 + eps))``;
+    critic ``(G - V)^2``, with ``clip_range_vf`` on the prediction ``V_old + clip(V - V_old)``
+    (Stable-Baselines3's form); every term is ``sum(term * weights)`` (weights: a mean over the
+    minibatch's valid rows). Logged beside them: ``approx_kl``, the low-variance estimator
+    ``(ratio - 1) - log ratio`` (Schulman's "Approximating KL divergence"), and ``clip_fraction``.
+
+    With the ratio at 1 and nothing clipped the gradient is A2C's (:func:`actor_critic_loss`).
+
+    >>> one = torch.tensor([1.0])
+    >>> terms = ppo_loss(torch.log(one * 0.5), torch.log(one * 0.25), one, one, one, one * 2, one, one,
+    ...                  0.2, None, 0.5, 0.0)
+    >>> float(terms["policy_loss"]), float(terms["clip_fraction"])  # ratio 2 clipped to 1.2
+    (-1.2000000476837158, 1.0)
+    """
+    log_ratio = log_probs - old_log_probs.detach()
+    ratio = log_ratio.exp()
+    advantages = advantages.detach()
+    surrogate = torch.max(-advantages * ratio, -advantages * ratio.clamp(1.0 - clip_range, 1.0 + clip_range))
+    policy_loss = (surrogate * weights).sum()
+    predicted = values
+    if clip_range_vf is not None:
+        old = old_values.detach()
+        predicted = old + (values - old).clamp(-clip_range_vf, clip_range_vf)
+    value_loss = ((returns.detach() - predicted) ** 2 * weights).sum()
+    mean_entropy = (entropy * weights).sum()
+    loss = policy_loss + value_coef * value_loss - entropy_coef * mean_entropy
+    with torch.no_grad():
+        approx_kl = (((ratio - 1.0) - log_ratio) * weights).sum()
+        clip_fraction = (((ratio - 1.0).abs() > clip_range).to(weights.dtype) * weights).sum()
+    return {
+        "loss": loss,
+        "policy_loss": policy_loss.detach(),
+        "value_loss": value_loss.detach(),
+        "entropy": mean_entropy.detach(),
+        "approx_kl": approx_kl,
+        "clip_fraction": clip_fraction,
+    }

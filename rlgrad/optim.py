@@ -52,13 +52,16 @@ class Optimizer:
     shared-memory tensors of a Hogwild run: steps then update them in place).
     """
 
-    def __init__(self, params, kind: str, lr: float, state: list[dict[str, Tensor]] | None = None):
+    def __init__(self, params, kind: str, lr: float, state: list[dict[str, Tensor]] | None = None,
+                 eps: float | None = None):
         if kind not in BUFFERS:
             raise ValueError(f"unknown optimizer {kind!r}")
         self.params = list(params)
         self.kind = kind
         self.lr = float(lr)
         self.hyper = (ADAM if kind == "adam" else RMSPROP).copy()
+        if eps is not None:  # algo.optimizer_eps (PPO: 1e-5, as SB3 and CleanRL)
+            self.hyper["eps"] = float(eps)
         first = self.params[0]
         total = sum(p.numel() for p in self.params)
         self.grad = torch.zeros(total, dtype=first.dtype, device=first.device)

@@ -59,17 +59,23 @@ def standardize(x: Tensor, eps: float = 1e-8) -> Tensor:
     return (x - x.mean()) / (x.std() + eps)
 
 
+def masked_moments(x: Tensor, mask: Tensor) -> tuple[Tensor, Tensor]:
+    """The mean and (population) standard deviation of ``x`` over the rows where ``mask`` holds."""
+    weights = mask.to(x.dtype)
+    count = weights.sum().clamp_min(1.0)
+    mean = (x * weights).sum() / count
+    std = (((x - mean) ** 2) * weights).sum().div(count).sqrt()
+    return mean, std
+
+
 def masked_standardize(x: Tensor, mask: Tensor, eps: float = 1e-8) -> Tensor:
     """Zero mean, unit (population) standard deviation over the rows where ``mask`` holds (the
     autoreset rows of a rollout do not count); the other rows are shifted and scaled alike.
 
     >>> masked_standardize(torch.tensor([1.0, 3.0, 100.0]), torch.tensor([True, True, False]))[:2]
-    tensor([-1.0000,  1.0000])
+    tensor([-1.,  1.])
     """
-    weights = mask.to(x.dtype)
-    count = weights.sum().clamp_min(1.0)
-    mean = (x * weights).sum() / count
-    std = (((x - mean) ** 2) * weights).sum().div(count).sqrt()
+    mean, std = masked_moments(x, mask)
     return (x - mean) / (std + eps)
 
 

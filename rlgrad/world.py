@@ -1,9 +1,9 @@
 """The processes of a run, as the learner and the trainer see them: a *world* of ``size`` ranks.
 
-Three operations cross processes: :meth:`exchange` (once per update: average the gradients, total
+Four operations cross processes: :meth:`exchange` (once per gradient step: average the gradients, total
 the env steps, gather the finished episodes, agree on a stop, add up normalization moments),
-:meth:`broadcast_flag` (rank 0's decision after an evaluation) and :meth:`gather` (every rank's
-own state for rank 0's checkpoint). :class:`LocalWorld` is one
+:meth:`broadcast_flag` (rank 0's decision after an evaluation), :meth:`gather` (every rank's
+own state for rank 0's checkpoint) and :meth:`all_sum` (a tensor summed over the ranks). :class:`LocalWorld` is one
 process; the world of sync runs (``rlgrad.parallel.world.SyncWorld``) packs an exchange into one
 sum over the ranks (torch.distributed's, or shared memory's on one machine).
 """
@@ -31,6 +31,10 @@ class World(Protocol):
     def broadcast_flag(self, flag: bool) -> bool:
         """Rank 0's ``flag``, on every rank."""
 
+    def all_sum(self, tensor: torch.Tensor) -> torch.Tensor:
+        """``tensor`` (float64) summed over the ranks, on every rank (PPO: every rank's rows of the
+        rollout, each rank writing its own range)."""
+
     def gather(self, state: object) -> list | None:
         """Every rank's ``state`` (picklable), in rank order, on rank 0; None on the other ranks."""
 
@@ -46,6 +50,9 @@ class LocalWorld:
 
     def broadcast_flag(self, flag: bool) -> bool:
         return flag
+
+    def all_sum(self, tensor: torch.Tensor) -> torch.Tensor:
+        return tensor
 
     def gather(self, state: object) -> list | None:
         return [state]

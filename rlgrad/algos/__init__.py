@@ -12,7 +12,7 @@ from __future__ import annotations
 from collections.abc import Iterator
 from typing import Any, Protocol
 
-from rlgrad.algos import a2c, reinforce  # noqa: F401  (each registers itself)
+from rlgrad.algos import a2c, ppo, reinforce  # noqa: F401  (each registers itself)
 from rlgrad.algos.registry import ALGORITHMS, AlgorithmSpec, register
 from rlgrad.errors import ConfigError
 
@@ -27,7 +27,7 @@ class Algorithm(Protocol):
 
     def collect(self, max_episodes: int | None = None) -> Any: ...
 
-    def minibatches(self, batch: Any) -> Iterator[Any]: ...
+    def minibatches(self, batch: Any, at_step: int, world: Any) -> Iterator[Any]: ...
 
     def losses(self, batch: Any) -> dict[str, Any]: ...
 
@@ -42,7 +42,8 @@ class Algorithm(Protocol):
     def load_state_dict(self, state: dict | None, env_restored: bool) -> None: ...  # None: a checkpoint without it
 
 
-def make_algorithm(cfg, policy, collector) -> Algorithm:
+def make_algorithm(cfg, policy, collector, run=None) -> Algorithm:
+    """``cfg``: the algorithm's config; ``run``: the whole run's (PPO reads its seed and total_steps)."""
     spec = ALGORITHMS.get(cfg.name)
     if spec is None:
         raise ConfigError(f"unknown algo '{cfg.name}': choose one of {', '.join(sorted(ALGORITHMS))}")
@@ -50,4 +51,4 @@ def make_algorithm(cfg, policy, collector) -> Algorithm:
         raise ConfigError(f"algo={cfg.name} needs a critic: use model=actor_critic (or model.critic=true)")
     if not spec.critic and policy.has_critic:
         raise ConfigError(f"algo={cfg.name} trains a policy-only network: use model=mlp (or model.critic=false)")
-    return spec.make(cfg, policy, collector)
+    return spec.make(cfg, policy, collector, run)

@@ -38,8 +38,8 @@ class ActorCriticConfig(AlgoConfig):
                                  "clipped to +-reward_clip: SB3's VecNormalize(norm_reward=True)")
     reward_clip: float = key(10.0, "the clip of normalize_reward's scaled rewards")
 
-    def check(self) -> None:
-        super().check()
+    def check(self, config) -> None:
+        super().check(config)
         need(self.n_steps >= 1, "algo.n_steps", self.n_steps, ">= 1 (1 is fully online)")
         need(0 <= self.gae_lambda <= 1, "algo.gae_lambda", self.gae_lambda, "in [0, 1]")
         need(self.value_coef >= 0, "algo.value_coef", self.value_coef, ">= 0")
@@ -72,7 +72,7 @@ class DA2CConfig(ActorCriticConfig):
 
 
 class ActorCritic(OneGradientStep):
-    def __init__(self, cfg: ActorCriticConfig, policy, collector: Collector):
+    def __init__(self, cfg: ActorCriticConfig, policy, collector: Collector, run=None):
         self.cfg = cfg
         self.policy = policy
         self.collector = collector

@@ -11,7 +11,7 @@ class OneGradientStep:
 
     shared_terms: tuple[str, ...] = ()
 
-    def minibatches(self, batch: Any) -> Iterator[Any]:
+    def minibatches(self, batch: Any, at_step: int = 0, world: Any = None) -> Iterator[Any]:
         yield batch
 
     def keep_going(self, shared: dict[str, float]) -> bool:

@@ -31,13 +31,13 @@ class ReinforceConfig(AlgoConfig):
                        "discount_rewards: gamma^t x the undiscounted reward-to-go, scaled to max 1)", choices=("reward_to_go", "book"))
     normalize_returns: bool = key(False, "standardize G_t over the update's batch")
 
-    def check(self) -> None:
-        super().check()
+    def check(self, config) -> None:
+        super().check(config)
         need(self.episodes_per_update >= 1, "algo.episodes_per_update", self.episodes_per_update, ">= 1")
 
 
 class Reinforce(OneGradientStep):
-    def __init__(self, cfg: ReinforceConfig, policy, collector: Collector):
+    def __init__(self, cfg: ReinforceConfig, policy, collector: Collector, run=None):
         self.cfg = cfg
         self.policy = policy
         self.collector = collector

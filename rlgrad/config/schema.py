@@ -101,10 +101,14 @@ class AlgoConfig:
     optimizer: str = key("rmsprop", "adam | rmsprop (alpha 0.99, eps 1e-5: Stable-Baselines3's A2C)",
                          choices=("adam", "rmsprop"))
     max_grad_norm: float | None = key(0.5, "clip the global gradient norm to this; null: no clipping")
+    optimizer_eps: float | None = key(None, "the optimizer's eps; null: its default (rmsprop 1e-5, adam 1e-8)")
 
-    def check(self) -> None:
-        """Range checks that types cannot express; an algorithm adds its own keys' checks."""
+    def check(self, config: TrainConfig) -> None:
+        """Range checks that types cannot express; an algorithm adds its own keys' checks (``config``:
+        the whole run's, for checks across sections)."""
         need(self.lr > 0, "algo.lr", self.lr, "> 0 (for example algo.lr=3e-4)")
+        if self.optimizer_eps is not None:
+            need(self.optimizer_eps > 0, "algo.optimizer_eps", self.optimizer_eps, "> 0, or null for the default")
         need(0 < self.gamma <= 1, "algo.gamma", self.gamma, "in (0, 1] (for example algo.gamma=0.99)")
         if self.max_grad_norm is not None:
             need(self.max_grad_norm > 0, "algo.max_grad_norm", self.max_grad_norm, "> 0, or null for no clipping")

@@ -209,7 +209,7 @@ def check_values(config: TrainConfig) -> None:
     """Choice and range checks that types alone cannot express: the algorithm's own first."""
     check_choices(config.algo, "algo.")
     check_choices(config, "")
-    config.algo.check()
+    config.algo.check(config)
     config.model.check()
     spec = ALGORITHMS[config.algo.name]
     parallel = config.parallel

@@ -125,6 +125,11 @@ class SyncWorld:
                 returns[rank] += extra[rank, 0, :n - cap].tolist()
                 lengths[rank] += extra[rank, 1, :n - cap].tolist()
 
+    def all_sum(self, tensor: torch.Tensor) -> torch.Tensor:
+        summed = tensor.to(self.device, torch.float64, copy=True)
+        self._sum("all_sum", summed)
+        return summed.cpu()
+
     def broadcast_flag(self, flag: bool) -> bool:
         value = torch.tensor([float(bool(flag)) if self.is_main else 0.0], dtype=torch.float64, device=self.device)
         self._sum("flag broadcast", value)  # only rank 0 adds anything

@@ -1,0 +1,201 @@
+"""Proximal policy optimization (Schulman et al. 2017) on the one update step.
+
+One rollout of ``n_steps`` from each env (A2C's collection), GAE once over it with the policy
+that collected it, then ``n_epochs`` passes over shuffled minibatches of ``batch_size`` rows, each
+a full gradient step of the learner (``losses -> backward -> exchange -> clip -> step``) on
+:func:`rlgrad.losses.ppo_loss`.
+
+The minibatches are cut from the *global* rollout: the rows of every rank's envs, in the order one
+process would hold them if it stepped all ``W x N`` envs (row ``t * W*N + rank * N + n``). The
+permutation comes from a generator seeded by the run's seed, the same on every rank; each rank
+computes the loss of its own rows of the minibatch, weighted by the minibatch's global count of
+valid rows, so the averaged gradient is the gradient of the whole minibatch: W sync workers take
+the steps one process takes on the concatenated rollout. Per-minibatch advantage normalization
+uses the global minibatch too (the ranks share their advantages once per update).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from rlgrad.algos.a2c import ActorCritic, ActorCriticConfig
+from rlgrad.algos.registry import AlgorithmSpec, register
+from rlgrad.config.schema import key, need
+from rlgrad.errors import ConfigError
+from rlgrad.lazy import lazy_import
+
+if TYPE_CHECKING:
+    import torch
+    from torch import Tensor
+
+    from rlgrad import losses, optim, returns
+    from rlgrad.rollout import Rollout
+else:  # composing a config imports this module: torch comes with the first update
+    torch, losses, returns = lazy_import("torch"), lazy_import("rlgrad.losses"), lazy_import("rlgrad.returns")
+    optim = lazy_import("rlgrad.optim")
+
+MINIBATCH_STREAM = 3  # the minibatch order's seed stream, apart from rlgrad.build's env and eval streams
+
+
+@dataclass
+class PPOConfig(ActorCriticConfig):
+    """PPO's keys, named as Stable-Baselines3 names them; defaults are SB3's PPO defaults."""
+
+    lr: float = key(3e-4, "learning rate")
+    optimizer: str = key("adam", "adam | rmsprop", choices=("adam", "rmsprop"))
+    optimizer_eps: float | None = key(1e-5, "the optimizer's eps (1e-5: SB3's and CleanRL's PPO)")
+    n_steps: int = key(256, "steps per env in each rollout")
+    reward_scale: float = key(1.0, "rewards are multiplied by it for learning (logged returns stay raw)")
+    normalize_advantages: bool = key(True, "standardize the advantages over each minibatch's valid rows")
+    n_epochs: int = key(10, "passes over the rollout per update")
+    batch_size: int = key(64, "rows of the global rollout (n_steps x env.num_envs x workers) per minibatch; "
+                          "it must divide the rollout")
+    clip_range: float = key(0.2, "the probability ratio is clipped to [1 - clip_range, 1 + clip_range]")
+    clip_range_schedule: str = key("constant", "constant | linear (from clip_range down to 0 at total_steps, "
+                                   "the zoo's lin_<clip>)", choices=("constant", "linear"))
+    clip_range_vf: float | None = key(None, "clip the value prediction to V_old +- clip_range_vf; null: no value "
+                                      "clipping")
+    target_kl: float | None = key(None, "stop the update's epochs at the first minibatch whose approx_kl exceeds "
+                                  "1.5 x target_kl (SB3's rule; that step is not taken); null: never")
+
+    def check(self, config) -> None:
+        super().check(config)
+        need(self.n_epochs >= 1, "algo.n_epochs", self.n_epochs, ">= 1 (for example algo.n_epochs=10)")
+        need(self.clip_range > 0, "algo.clip_range", self.clip_range, "> 0 (for example algo.clip_range=0.2)")
+        if self.clip_range_vf is not None:
+            need(self.clip_range_vf > 0, "algo.clip_range_vf", self.clip_range_vf, "> 0, or null for no value clipping")
+        if self.target_kl is not None:
+            need(self.target_kl > 0, "algo.target_kl", self.target_kl, "> 0, or null to run every epoch")
+        check_batch_size(self.batch_size, self.n_steps * config.env.num_envs * config.parallel.workers)
+
+
+def check_batch_size(batch_size: int, rollout: int) -> None:
+    """``batch_size`` cuts the global rollout of ``rollout`` rows into whole minibatches."""
+    if batch_size < 1 or batch_size > rollout or rollout % batch_size:
+        divisors = [d for d in (32, 64, 128, 256, 512, 1024) if rollout % d == 0 and d <= rollout]
+        example = f" (for example algo.batch_size={divisors[0]})" if divisors else ""
+        raise ConfigError(f"algo.batch_size={batch_size} is invalid: it must divide the rollout of {rollout} rows "
+                          f"(algo.n_steps x env.num_envs x workers){example}")
+
+
+def global_rows(num_steps: int, world_envs: int, rank: int, num_envs: int) -> Tensor:
+    """Each local row's index in the global rollout: local row ``t * N + n`` of rank ``rank`` is
+    global row ``t * W*N + rank * N + n`` (one process's order over all ``W*N`` envs).
+
+    >>> global_rows(2, 4, 1, 2).tolist()
+    [2, 3, 6, 7]
+    """
+    t = torch.arange(num_steps).repeat_interleave(num_envs)
+    n = torch.arange(num_envs).repeat(num_steps)
+    return t * world_envs + rank * num_envs + n
+
+
+@dataclass
+class Minibatch:
+    obs: Tensor  # this rank's rows of the minibatch
+    actions: Tensor
+    old_log_probs: Tensor
+    old_values: Tensor
+    advantages: Tensor  # normalized over the global minibatch when algo.normalize_advantages
+    targets: Tensor
+    weights: Tensor  # valid / (global valid rows of the minibatch) x world size: the world's mean
+
+
+class PPO(ActorCritic):
+    shared_terms = ("approx_kl",)  # target_kl's decision: the same on every rank
+
+    def __init__(self, cfg: PPOConfig, policy, collector, run=None):
+        super().__init__(cfg, policy, collector)
+        self.cfg: PPOConfig = cfg
+        seed = 0 if run is None else run.seed
+        self.clip_at = optim.lr_schedule(cfg.clip_range_schedule, cfg.clip_range,
+                                         1 if run is None else run.total_steps)
+        self.generator = torch.Generator().manual_seed(
+            int(np.random.SeedSequence([MINIBATCH_STREAM, seed]).generate_state(1)[0]))
+        self.clip = cfg.clip_range
+        self._reset_counts()
+
+    def _reset_counts(self) -> None:
+        self.epochs = self.gradient_steps = 0
+        self.explained_variance = float("nan")
+
+    def state_dict(self) -> dict:
+        return {**super().state_dict(), "generator": self.generator.get_state()}
+
+    def load_state_dict(self, state: dict | None, env_restored: bool) -> None:
+        super().load_state_dict(state, env_restored)
+        if state and state.get("generator") is not None:  # the minibatch order goes on as it would have
+            self.generator.set_state(state["generator"])
+
+    def minibatches(self, batch: Rollout, at_step: int = 0, world: Any = None) -> Iterator[Minibatch]:
+        cfg = self.cfg
+        size, rank = (1, 0) if world is None else (world.size, world.rank)
+        T, N = batch.rewards.shape
+        rows = T * N * size
+        check_batch_size(cfg.batch_size, rows)  # torchrun's world size may differ from parallel.workers
+        self._reset_counts()
+        self.clip = self.clip_at(at_step)
+        with torch.no_grad():  # the policy that collected the rollout: old log-probs, values, GAE
+            dist, all_values = self.policy.evaluate_rollout(batch.obs.flatten(0, 1), T * N)
+            all_values = all_values.view(T + 1, N)
+            old_log_probs = dist.log_prob(batch.actions.flatten(0, 1))
+            advantages, targets = returns.gae(self.learning_rewards(batch), all_values[:T], all_values[1:],
+                                              batch.terminated, batch.done, cfg.gamma, cfg.gae_lambda)
+            self.explained_variance = float(losses.explained_variance(all_values[:T], targets, mask=batch.valid))
+        mine = global_rows(T, N * size, rank, N)
+        # Every rank's advantages and valid flags, in global order: one sum over the world per update.
+        shared = torch.zeros(2, rows, dtype=torch.float64)
+        shared[0, mine] = advantages.flatten().double()
+        shared[1, mine] = batch.valid.flatten().double()
+        if size > 1:
+            shared = world.all_sum(shared)
+        all_advantages, all_valid = shared[0].to(advantages.dtype), shared[1] > 0.5
+        owner = torch.full((rows,), -1, dtype=torch.long)
+        owner[mine] = torch.arange(T * N)  # global row -> this rank's local row (-1: another rank's)
+        flat = {"obs": batch.obs[:T].flatten(0, 1), "actions": batch.actions.flatten(0, 1),
+                "old_log_probs": old_log_probs, "old_values": all_values[:T].flatten(),
+                "advantages": advantages.flatten(), "targets": targets.flatten(), "valid": batch.valid.flatten()}
+        for _ in range(cfg.n_epochs):
+            self.epochs += 1
+            order = torch.randperm(rows, generator=self.generator)
+            for start in range(0, rows, cfg.batch_size):
+                chosen = order[start:start + cfg.batch_size]
+                local = owner[chosen]
+                local = local[local >= 0]
+                valid = flat["valid"][local]
+                count = all_valid[chosen].sum().clamp_min(1).to(advantages.dtype)
+                adv = flat["advantages"][local]
+                if cfg.normalize_advantages:  # over the global minibatch's valid rows
+                    mean, std = returns.masked_moments(all_advantages[chosen], all_valid[chosen])
+                    adv = (adv - mean) / (std + 1e-8)
+                yield Minibatch(flat["obs"][local], flat["actions"][local], flat["old_log_probs"][local],
+                                flat["old_values"][local], adv, flat["targets"][local],
+                                valid.to(advantages.dtype) * (size / count))
+
+    def losses(self, batch: Minibatch) -> dict[str, Tensor]:  # type: ignore[override]  # a minibatch
+        dist, values = self.policy(batch.obs)
+        return losses.ppo_loss(dist.log_prob(batch.actions), batch.old_log_probs, dist.entropy(), values,
+                               batch.old_values, batch.targets, batch.advantages, batch.weights, self.clip,
+                               self.cfg.clip_range_vf, self.cfg.value_coef, self.cfg.entropy_coef)
+
+    def keep_going(self, shared: dict[str, float]) -> bool:
+        target = self.cfg.target_kl
+        if target is not None and shared.get("approx_kl", 0.0) > 1.5 * target:
+            return False
+        self.gradient_steps += 1
+        return True
+
+    def update_terms(self) -> dict[str, float]:
+        return {"epochs": float(self.epochs), "gradient_steps": float(self.gradient_steps),
+                "clip_range": float(self.clip), "explained_variance": self.explained_variance}
+
+
+register(AlgorithmSpec(
+    "ppo", PPOConfig, PPO, critic=True, layouts=("none", "sync"),
+    summary="proximal policy optimization: n_epochs of clipped minibatch steps per rollout (SB3's keys)",
+    async_refusal="PPO's clipped ratio compares the policy with the one that collected the rollout, and Hogwild "
+                  "workers change the shared weights meanwhile: use parallel=sync (averaged gradients)"))

@@ -23,7 +23,7 @@ import torch.multiprocessing as mp
 
 from conftest import ROOT, SMOKE, compose_config, learning_rows, read_csv
 from rlgrad import checkpoint
-from rlgrad.algos.actor_critic import ActorCritic
+from rlgrad.algos import make_algorithm
 from rlgrad.build import Agent, build_agent, build_optimizer, build_policy, seed_everything
 from rlgrad.config.validate import load_config
 from rlgrad.errors import ConfigError, PeerLost, WorkerFailed
@@ -123,7 +123,7 @@ def update_config(optimizer: str):
 
 
 class FixedBatch:
-    """An algorithm whose collect() returns a given rollout: the real losses on known data."""
+    """An algorithm whose collect() returns a given rollout: the real algorithm on known data."""
 
     def __init__(self, algorithm, batch: Rollout):
         self.algorithm, self.batch = algorithm, batch
@@ -131,11 +131,15 @@ class FixedBatch:
     def collect(self, max_episodes=None) -> Rollout:
         return self.batch
 
-    def losses(self, batch: Rollout):
-        return self.algorithm.losses(batch)
+    def __getattr__(self, name):  # minibatches, losses, statistics...: the algorithm's own
+        return getattr(self.algorithm, name)
 
-    def statistics(self, batch: Rollout):
-        return self.algorithm.statistics(batch)
+
+def ppo_config():
+    # Two epochs of 4 minibatches of the 6 x 4 rollout, every PPO term taking part.
+    return load_config(compose_config(*SMOKE, "algo=ppo", "parallel=sync", "parallel.workers=2", "env.num_envs=2",
+                                      "algo.n_steps=6", "algo.batch_size=6", "algo.n_epochs=2", "algo.lr=0.01",
+                                      "algo.clip_range_vf=0.1", "algo.entropy_coef=0.01", "algo.max_grad_norm=0.3"))
 
 
 def one_update(config, batch: Rollout, world) -> tuple[torch.Tensor, torch.Tensor]:
@@ -143,7 +147,7 @@ def one_update(config, batch: Rollout, world) -> tuple[torch.Tensor, torch.Tenso
     seed_everything(config.seed)
     policy = build_policy(config.model, OBS_SPACE, ACTION_SPACE)
     agent = Agent(envs=None, policy=policy, collector=None,
-                  algorithm=FixedBatch(ActorCritic(config.algo, policy, collector=None), batch))
+                  algorithm=FixedBatch(make_algorithm(config.algo, policy, None, config), batch))
     learner = Learner(agent, build_optimizer(config.algo, policy.parameters()), config.algo.max_grad_norm, world,
                       world.rank)
     learner.update()
@@ -200,7 +204,7 @@ def pair(request, tmp_path_factory):
     # Normalization statistics too: every replica adds every rank's moments, so they stay identical.
     train_config = load_config(compose_config(*DA2C, "total_steps=1000", "env.num_envs=4", "model.normalize_obs=true",
                                               "algo.normalize_reward=true"))
-    configs = {name: update_config(name) for name in OPTIMIZERS}
+    configs = {**{name: update_config(name) for name in OPTIMIZERS}, "ppo": ppo_config()}
     meeting, _kept, on_failure = rendezvous(request.param)
     results = run_group(_pair_worker, meeting, train_config, str(run_dir), configs, make_rollout(),
                         on_failure=on_failure)
@@ -235,6 +239,20 @@ def test_two_workers_compute_the_one_worker_update(pair, optimizer):
         torch.testing.assert_close(params[clear], params_one[clear], atol=1e-6, rtol=0)
         # ...and everywhere the two steps differ by far less than one step (lr = 1e-3)
         torch.testing.assert_close(params, params_one, atol=1e-4, rtol=0)
+
+
+def test_two_ppo_workers_take_the_steps_of_one_process_on_the_concatenated_rollout(pair):
+    # The minibatches are cut from the global rollout and weighted by its valid rows: each of the 8
+    # steps (2 epochs x 4 minibatches, rows of both workers mixed) is the one process's step.
+    config = ppo_config()
+    grads_one, params_one = one_update(config, make_rollout(), LocalWorld())
+    seed_everything(config.seed)
+    initial = flat_params(build_policy(config.model, OBS_SPACE, ACTION_SPACE))
+    assert (params_one - initial).abs().max() > 1e-3  # it learned
+    for rank in (0, 1):
+        grads, params = (torch.from_numpy(x) for x in pair[rank]["update"]["ppo"])
+        torch.testing.assert_close(grads, grads_one, atol=1e-5, rtol=1e-4)  # the last step's averaged gradient
+        torch.testing.assert_close(params, params_one, atol=1e-5, rtol=0)
 
 
 def test_one_exchange_carries_gradients_steps_episodes_and_the_stop_flag(pair):

@@ -8,7 +8,18 @@ from conftest import compose_config, run_cli, run_main
 from rlgrad.train import train
 
 BAD_TRAIN_ARGS = [
-    (["algo=ppo"], "unknown algo 'ppo': choose one of a2c"),
+    (["algo=trpo"], "unknown algo 'trpo': choose one of a2c"),
+    (["algo=ppo", "algo.batch_size=1000"], "algo.batch_size=1000 is invalid: it must divide the rollout of 64 rows "
+     "(algo.n_steps x env.num_envs x workers) (for example algo.batch_size=32)"),
+    (["algo=ppo", "algo.batch_size=100"], "algo.batch_size=100 is invalid: it must divide the rollout of 64 rows"),
+    (["algo=ppo", "algo.n_epochs=0"], "algo.n_epochs=0 is invalid: it must be >= 1"),
+    (["algo=ppo", "algo.clip_range=0"], "algo.clip_range=0.0 is invalid: it must be > 0"),
+    (["algo=ppo", "algo.target_kl=-0.01"], "algo.target_kl=-0.01 is invalid: it must be > 0, or null"),
+    (["algo=ppo", "algo.clip_range_vf=0"], "algo.clip_range_vf=0.0 is invalid: it must be > 0, or null"),
+    (["algo=ppo", "parallel=async"], "algo=ppo with parallel=async: PPO's clipped ratio compares the policy with "
+     "the one that collected the rollout"),
+    (["algo=ppo", "algo.clip_range_schedule=cosine"], "algo.clip_range_schedule='cosine' is not allowed: choose one "
+     "of constant, linear"),
     (["env=mars"], "unknown env 'mars': choose one of acrobot"),
     (["model=transformer"], "unknown model 'transformer': choose one of actor_critic"),
     (["algo.lrr=0.1"], "unknown config key 'algo.lrr': did you mean algo.lr?"),

@@ -29,7 +29,10 @@ RESUME_RUN = ("experiment=smoke", "progress=none", "total_steps=3000", "checkpoi
     ("sync", ()),
     # gSDE's noise weights are drawn at each rollout from the restored generator, so need no saving.
     ("sync", ("env=pendulum", "model.sde=true", "model.log_std_init=-2")),
-], ids=["vector", "sync", "sync-sde"])
+    # PPO: the minibatch order's generator is in the checkpoint; the clip range follows the global step.
+    ("sync", ("algo=ppo", "algo.n_steps=32", "algo.batch_size=16", "algo.n_epochs=2", "algo.clip_range_schedule=linear",
+              "model.normalize_obs=true", "algo.normalize_reward=true")),
+], ids=["vector", "sync", "sync-sde", "sync-ppo"])
 def test_resume_from_a_checkpoint_matches_the_uninterrupted_run(tmp_path, vectorization, extra, capsys):
     full = tmp_path / "full"
     train(compose_config(*RESUME_RUN, f"env.vectorization={vectorization}", *extra), full)

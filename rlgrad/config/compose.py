@@ -8,6 +8,8 @@ so every key exists, typed, in the composed config and can be overridden.
 
 from __future__ import annotations
 
+import math
+
 from omegaconf import DictConfig, OmegaConf
 
 from rlgrad.algos import ALGORITHMS
@@ -44,6 +46,8 @@ def register_schema() -> None:
         OmegaConf.register_new_resolver("rlgrad.config_groups", lambda: config_groups_help())
     if not OmegaConf.has_resolver("rlgrad.keys_help"):  # rlgrad train --help: hydra.help.template
         OmegaConf.register_new_resolver("rlgrad.keys_help", lambda algo: keys_help(algo))
+    if not OmegaConf.has_resolver("rlgrad.product"):  # a preset's batch_size as a whole rollout
+        OmegaConf.register_new_resolver("rlgrad.product", lambda *factors: math.prod(int(f) for f in factors))
     if not OmegaConf.has_resolver("rlgrad.output_subdir"):  # hydra.output_subdir
         OmegaConf.register_new_resolver("rlgrad.output_subdir", _output_subdir)
     for name, spec in ALGORITHMS.items():

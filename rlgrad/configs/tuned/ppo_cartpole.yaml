@@ -1,9 +1,10 @@
 # @package _global_
-# rl-baselines3-zoo's hyperparams/ppo.yml CartPole-v1, as is: 8 envs x 32 steps (one 256-row
-# minibatch), 20 epochs, gamma 0.98, GAE 0.8, lr lin_0.001, clip_range lin_0.2, 100k steps.
+# rl-baselines3-zoo's hyperparams/ppo.yml CartPole-v1, as is: 8 envs x 32 steps, the whole 256-row
+# rollout as one minibatch (written as the product, so it follows env.num_envs), 20 epochs,
+# gamma 0.98, GAE 0.8, lr lin_0.001, clip_range lin_0.2, 100k steps.
 algo:
   n_steps: 32
-  batch_size: 256
+  batch_size: ${rlgrad.product:${algo.n_steps},${env.num_envs},${parallel.workers}}
   gae_lambda: 0.8
   gamma: 0.98
   n_epochs: 20

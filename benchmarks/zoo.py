@@ -43,9 +43,12 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+from rlgrad.analysis.plot import draw_mean_band  # noqa: E402
+from rlgrad.analysis.runs import read_eval_curve  # noqa: E402
+from rlgrad.analysis.stats import bootstrap_ci, common_grid, interpolate_curve, iqm, mean_rows  # noqa: E402
 from rlgrad.commands.eval import evaluate_run  # noqa: E402
-from rlgrad.commands.report import bootstrap_band, bootstrap_ci, common_grid, interpolate_curve, iqm  # noqa: E402
 from rlgrad.config import compose_config  # noqa: E402
+from rlgrad.rundir import EVAL  # noqa: E402
 from rlgrad.train import train  # noqa: E402
 
 # rl-baselines3-zoo benchmark.md, A2C (one run each; the ± is over evaluation episodes).
@@ -63,14 +66,6 @@ LONG_EVAL_EPISODES = 500
 LONG_EVAL_SEEDS = 1_000_000  # the long evaluation's env seeds start here: no start state of training's evaluations
 
 
-def read_curve(run_dir: Path) -> tuple[list[int], list[float]]:
-    import csv
-
-    with (run_dir / "eval.csv").open(newline="") as f:
-        rows = list(csv.DictReader(f))
-    return [int(float(r["step"])) for r in rows], [float(r["return_mean"]) for r in rows]
-
-
 def run_env(env: str, seeds: list[int], extra: list[str], scratch: Path, long_episodes: int) -> list[dict]:
     budget = ZOO[env]["budget"]
     runs = []
@@ -82,7 +77,7 @@ def run_env(env: str, seeds: list[int], extra: list[str], scratch: Path, long_ep
         start = time.perf_counter()
         summary = train(compose_config(*overrides), run_dir)
         seconds = time.perf_counter() - start
-        steps, returns = read_curve(run_dir)
+        steps, returns = read_eval_curve(run_dir / EVAL)
         long = None
         if long_episodes:
             with contextlib.redirect_stdout(io.StringIO()):  # evaluate_run prints its own report
@@ -90,7 +85,8 @@ def run_env(env: str, seeds: list[int], extra: list[str], scratch: Path, long_ep
                                     seed=LONG_EVAL_SEEDS + seed)["return_mean"]
         runs.append({"env": env, "seed": seed, "final": summary["final_eval_return"], "best": summary["best_eval_return"],
                      "long_eval": long, "long_eval_episodes": long_episodes,
-                     "seconds": seconds, "sps": summary["train_sps"], "steps": steps, "returns": returns,
+                     "seconds": seconds, "sps": summary["train_sps"], "steps": [int(x) for x in steps],
+                     "returns": returns.tolist(),
                      "overrides": overrides})
         shown = "" if long is None else f", {long_episodes}-episode evaluation {long:.1f}"
         print(f"{env} seed {seed}: final {summary['final_eval_return']:.1f} (best {summary['best_eval_return']:.1f})"
@@ -100,7 +96,7 @@ def run_env(env: str, seeds: list[int], extra: list[str], scratch: Path, long_ep
 
 def env_row(env: str, runs: list[dict]) -> dict:
     finals = [r["final"] for r in runs]
-    low, high = bootstrap_ci(finals)
+    low, high = bootstrap_ci(mean_rows, finals)
     zoo_mean, zoo_std = ZOO[env]["zoo"]
     longs = [r["long_eval"] for r in runs if r.get("long_eval") is not None]
     every_run_long = bool(longs) and len(longs) == len(runs)  # else no long-evaluation column (--long-eval 0)
@@ -127,13 +123,12 @@ def plot(env: str, runs: list[dict], path: Path) -> None:
     else:
         grid = common_grid(curves)
         samples = np.stack([interpolate_curve(s, v, grid, hold_last=True) for s, v in curves])
-    low, high = bootstrap_band(samples)
     fig = Figure(figsize=(7, 4.2), dpi=110)
     ax = fig.subplots()
     for steps, values in curves:
         ax.plot(steps, values, color="tab:blue", alpha=0.25, linewidth=0.8)
-    ax.fill_between(grid, low, high, color="tab:blue", alpha=0.25, linewidth=0, label="95% bootstrap CI")
-    ax.plot(grid, np.nanmean(samples, axis=0), color="tab:blue", linewidth=2, label=f"rlgrad A2C, mean of {len(runs)} seeds")
+    draw_mean_band(ax, grid, samples, "tab:blue", f"rlgrad A2C, mean of {len(runs)} seeds",
+                   band_label="95% bootstrap CI", linewidth=2, alpha=0.25)
     zoo_mean = ZOO[env]["zoo"][0]
     ax.axhline(zoo_mean, color="tab:red", linestyle="--", linewidth=1, label=f"zoo A2C ({ZOO[env]['zoo_env']}): {zoo_mean}")
     ax.set_title(f"{ZOO[env]['id']}: deterministic evaluation, {EVAL_EPISODES} episodes")

@@ -13,30 +13,26 @@ import yaml
 from scipy.stats import mannwhitneyu, trim_mean
 
 from conftest import read_csv, run_cli, run_main
-from rlgrad.commands.report import (
-    Run,
+from rlgrad.analysis.render import display_rows
+from rlgrad.analysis.runs import Run, experiment_key, find_run_dirs, name_groups
+from rlgrad.analysis.stats import (
     bootstrap_band,
     bootstrap_ci,
-    bootstrap_difference_ci,
-    bootstrap_probability_ci,
-    build_report,
     common_grid,
     compare,
-    display_rows,
-    experiment_key,
-    find_run_dirs,
-    group_stats,
     interpolate_curve,
     iqm,
+    iqm_difference_rows,
     iqm_rows,
-    match_names,
+    mean_rows,
     mean_std,
-    name_groups,
     probability_of_improvement,
-    report_command,
+    probability_rows,
     rolling_mean,
     training_curve,
 )
+from rlgrad.analysis.table import build_report, group_stats, match_names
+from rlgrad.commands.report import report_command
 from rlgrad.errors import UserError
 from rlgrad.rundir import EPISODES
 
@@ -218,13 +214,13 @@ def test_mean_std_uses_the_sample_std_over_seeds():
 def test_bootstrap_ci_covers_the_mean_and_narrows_with_more_seeds():
     rng = np.random.default_rng(1)
     few, many = rng.normal(10, 2, size=5), rng.normal(10, 2, size=200)
-    low, high = bootstrap_ci(few)
+    low, high = bootstrap_ci(mean_rows, few)
     assert low < few.mean() < high
-    assert bootstrap_ci(few) == (low, high)  # deterministic
-    low_many, high_many = bootstrap_ci(many)
+    assert bootstrap_ci(mean_rows, few) == (low, high)  # deterministic
+    low_many, high_many = bootstrap_ci(mean_rows, many)
     assert high_many - low_many < high - low
     assert 9.0 < low_many < 10.0 < high_many < 11.0
-    assert bootstrap_ci([7.0]) == (7.0, 7.0)
+    assert bootstrap_ci(mean_rows, [7.0]) == (7.0, 7.0)
 
 
 def test_bootstrap_band_uses_the_runs_that_cover_each_point():
@@ -316,18 +312,18 @@ def test_probability_of_improvement_is_the_normalized_mann_whitney_u():
 
 
 def test_bootstrap_cis_of_the_comparison_are_deterministic_and_cover_the_estimate():
-    assert bootstrap_probability_ci([1, 2, 3], [0, 0, 0]) == (1.0, 1.0)  # every resample: 1.0
-    assert bootstrap_difference_ci([5.0, 5.0, 5.0], [2.0, 2.0, 2.0, 2.0]) == (3.0, 3.0)
+    assert bootstrap_ci(probability_rows, [1, 2, 3], [0, 0, 0]) == (1.0, 1.0)  # every resample: 1.0
+    assert bootstrap_ci(iqm_difference_rows, [5.0, 5.0, 5.0], [2.0, 2.0, 2.0, 2.0]) == (3.0, 3.0)
     x, y = [480.0, 500.0, 350.0, 500.0, 420.0], [200.0, 150.0, 380.0, 90.0, 260.0]
-    low, high = bootstrap_probability_ci(x, y)
+    low, high = bootstrap_ci(probability_rows, x, y)
     assert low <= probability_of_improvement(x, y) <= high <= 1.0 and low > 0.5
-    assert bootstrap_probability_ci(x, y) == (low, high)
-    low, high = bootstrap_difference_ci(x, y)
+    assert bootstrap_ci(probability_rows, x, y) == (low, high)
+    low, high = bootstrap_ci(iqm_difference_rows, x, y)
     assert low < iqm(x) - iqm(y) < high
-    assert bootstrap_difference_ci(x, y) == (low, high)
-    # The difference of means with statistic=: resampling within each group, so the CI of
+    assert bootstrap_ci(iqm_difference_rows, x, y) == (low, high)
+    # The difference of means as the statistic: resampling within each group, so the CI of
     # a group against itself shifted by 10 is exactly 10.
-    shifted = bootstrap_difference_ci([v + 10 for v in y], y, statistic=lambda a: a.mean(axis=1))
+    shifted = bootstrap_ci(lambda a, b: a.mean(axis=1) - b.mean(axis=1), [v + 10 for v in y], y)
     assert shifted[0] <= 10.0 + 1e-9 and shifted[1] >= 10.0 - 1e-9
 
 
@@ -338,8 +334,8 @@ def test_the_comparison_cis_resample_each_group_on_its_own():
     # (1, 1), each with probability 1/4; x = (1, 1) against y = (0, 0), probability 1/16 (well above
     # the 2.5 % tail), gives P = 1 and a difference of 1, and the reverse P = 0 and -1: the 95 %
     # intervals are [0, 1] and [-1, 1] exactly.
-    assert bootstrap_probability_ci([0.0, 1.0], [0.0, 1.0]) == (0.0, 1.0)
-    assert bootstrap_difference_ci([0.0, 1.0], [0.0, 1.0]) == (-1.0, 1.0)
+    assert bootstrap_ci(probability_rows, [0.0, 1.0], [0.0, 1.0]) == (0.0, 1.0)
+    assert bootstrap_ci(iqm_difference_rows, [0.0, 1.0], [0.0, 1.0]) == (-1.0, 1.0)
     # What the report compares: five seeds against the same five.
     x = [480.0, 500.0, 350.0, 420.0, 390.0]
     c = compare(x, list(x))
@@ -356,7 +352,7 @@ def test_the_difference_ci_draws_the_runs_of_each_group_uniformly_and_independen
         return samples.mean(axis=1)
 
     x, y = np.arange(5.0), np.arange(5.0) + 10.0  # a value says its group and which run was drawn
-    low, high = bootstrap_difference_ci(x, y, statistic=mean_of_rows, resamples=4000, seed=7)
+    low, high = bootstrap_ci(lambda a, b: mean_of_rows(a) - mean_of_rows(b), x, y, reps=4000, seed=7)
     assert len(drawn) == 2
     xs, ys = sorted(drawn, key=lambda d: d.max())
     assert xs.shape == ys.shape == (4000, 5) and xs.max() < 10.0 <= ys.min()  # within its own group

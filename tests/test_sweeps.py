@@ -183,7 +183,7 @@ class NaNRewardsAfter(gym.Wrapper):
 
 
 def test_a_trial_runs_every_seed_when_one_fails_and_stays_a_trial_for_report(tmp_path):
-    from rlgrad.commands.report import find_run_dirs
+    from rlgrad.analysis.runs import find_run_dirs
     from rlgrad.commands.train import run_trial
     from rlgrad.config import load_config
     from rlgrad.errors import Diverged

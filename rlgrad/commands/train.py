@@ -17,13 +17,12 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 from hydra.experimental.callback import Callback
 from omegaconf import DictConfig
 
 from rlgrad import rundir
+from rlgrad.analysis.runs import aggregate_trial
 from rlgrad.atomic import atomic_write
-from rlgrad.commands.report import iqm
 from rlgrad.config import CONFIG_DIR, env_spec, group_options, suggest_key, validate
 from rlgrad.errors import (
     ConfigError,
@@ -258,9 +257,6 @@ def objective(summary: dict, config) -> float:
     return float(value) if value is not None else float("nan")
 
 
-AGGREGATES = {"mean": lambda v: float(np.mean(v)), "min": lambda v: float(np.min(v)), "iqm": iqm}
-
-
 def run_trial(config, trial_dir: Path):
     """``trial_seeds=N``: seeds ``seed .. seed+N-1``, each a complete run in ``seed_<s>/``; the
     trial's value is their ``trial_aggregate`` of ``optimized_metric``, written to ``trial.json``.
@@ -288,7 +284,7 @@ def run_trial(config, trial_dir: Path):
     record: dict[str, Any] = {"seeds": seeds, "statuses": [s["status"] for s in summaries.values()]}
     if config.optimized_metric is not None and not failures:
         values = [objective(s, config) for s in summaries.values()]
-        value = AGGREGATES[config.trial_aggregate](values)
+        value = aggregate_trial(values, config.trial_aggregate)
         record |= {"metric": config.optimized_metric, "aggregate": config.trial_aggregate, "values": values,
                    "value": value}
         print(f"trial {shown_path(trial_dir)}: {config.trial_aggregate} {config.optimized_metric} over "

@@ -1,4 +1,4 @@
-"""rlgrad's default presets against rl-baselines3-zoo's published A2C table (``make bench-zoo``).
+"""rlgrad's presets against rl-baselines3-zoo's published tables, A2C's and PPO's (``make bench-zoo``).
 
 For each env: ``rlgrad train env=<preset>`` (the default algorithm, A2C, with the preset's own
 settings), 5 seeds, the zoo's budget, a deterministic 20-episode evaluation every 1/20 of the
@@ -21,6 +21,7 @@ bootstrap band, every seed as a thin line).
     python benchmarks/zoo.py --envs lunarlander --seeds 3 algo.lr=1e-3   # extra Hydra overrides
     python benchmarks/zoo.py --replot                 # table and plots again from results/zoo.json
     python benchmarks/zoo.py --first-seed 10 --out /tmp/zoo10   # independent seeds, results elsewhere
+    python benchmarks/zoo.py --algo ppo --envs cartpole pendulum   # the PPO presets vs the zoo's PPO table
 
 ``--envs`` a subset replaces those envs' rows in an existing ``zoo.json`` / ``zoo.md`` and keeps
 the others'.
@@ -51,14 +52,30 @@ from rlgrad.config.compose import compose_config  # noqa: E402
 from rlgrad.rundir import EVAL  # noqa: E402
 from rlgrad.train import train  # noqa: E402
 
-# rl-baselines3-zoo benchmark.md, A2C (one run each; the ± is over evaluation episodes).
-ZOO = {
+# rl-baselines3-zoo benchmark.md (one run each; the ± is over evaluation episodes), per algorithm.
+A2C_ZOO = {
     "cartpole": {"id": "CartPole-v1", "budget": 500_000, "zoo": (500.0, 0.0), "zoo_env": "CartPole-v1"},
     "acrobot": {"id": "Acrobot-v1", "budget": 500_000, "zoo": (-83.4, 17.2), "zoo_env": "Acrobot-v1"},
     "lunarlander": {"id": "LunarLander-v3", "budget": 200_000, "zoo": (155.8, 80.4), "zoo_env": "LunarLander-v2"},
     "mountaincar": {"id": "MountainCar-v0", "budget": 1_000_000, "zoo": (-111.3, 24.1), "zoo_env": "MountainCar-v0"},
     "pendulum": {"id": "Pendulum-v1", "budget": 1_000_000, "zoo": (-163.0, 103.2), "zoo_env": "Pendulum-v1"},
 }
+PPO_ZOO = {
+    "cartpole": {"id": "CartPole-v1", "budget": 100_000, "zoo": (500.0, 0.0), "zoo_env": "CartPole-v1"},
+    "acrobot": {"id": "Acrobot-v1", "budget": 1_000_000, "zoo": (-73.5, 18.2), "zoo_env": "Acrobot-v1"},
+    "lunarlander": {"id": "LunarLander-v3", "budget": 1_000_000, "zoo": (242.1, 31.8), "zoo_env": "LunarLander-v2"},
+    "mountaincar": {"id": "MountainCar-v0", "budget": 1_000_000, "zoo": (-110.4, 19.5), "zoo_env": "MountainCar-v0"},
+    "pendulum": {"id": "Pendulum-v1", "budget": 100_000, "zoo": (-172.2, 104.2), "zoo_env": "Pendulum-v1"},
+    "mountaincar_continuous": {"id": "MountainCarContinuous-v0", "budget": 20_000, "zoo": (88.3, 2.6),
+                               "zoo_env": "MountainCarContinuous-v0"},
+}
+TABLES = {"a2c": A2C_ZOO, "ppo": PPO_ZOO}
+ALGO = "a2c"  # the table in use (--algo); its results are zoo.* for A2C, zoo_<algo>.* otherwise
+ZOO = TABLES[ALGO]
+
+
+def stem() -> str:
+    return "zoo" if ALGO == "a2c" else f"zoo_{ALGO}"
 SEEDS = 5
 EVALS = 20  # evaluations per run (the curves); the last one, at the budget, is the table's
 EVAL_EPISODES = 20
@@ -70,7 +87,7 @@ def run_env(env: str, seeds: list[int], extra: list[str], scratch: Path, long_ep
     budget = ZOO[env]["budget"]
     runs = []
     for seed in seeds:
-        overrides = [f"env={env}", f"seed={seed}", f"total_steps={budget}", f"eval.every_steps={budget // EVALS}",
+        overrides = [f"algo={ALGO}", f"env={env}", f"seed={seed}", f"total_steps={budget}", f"eval.every_steps={budget // EVALS}",
                      f"eval.episodes={EVAL_EPISODES}", "eval.deterministic=true", "stop_return=null",
                      "checkpoint.every_steps=0", "progress=none", *extra]
         run_dir = scratch / f"{env}-{seed}"
@@ -127,10 +144,10 @@ def plot(env: str, runs: list[dict], path: Path) -> None:
     ax = fig.subplots()
     for steps, values in curves:
         ax.plot(steps, values, color="tab:blue", alpha=0.25, linewidth=0.8)
-    draw_mean_band(ax, grid, samples, "tab:blue", f"rlgrad A2C, mean of {len(runs)} seeds",
+    draw_mean_band(ax, grid, samples, "tab:blue", f"rlgrad {ALGO.upper()}, mean of {len(runs)} seeds",
                    band_label="95% bootstrap CI", linewidth=2, alpha=0.25)
     zoo_mean = ZOO[env]["zoo"][0]
-    ax.axhline(zoo_mean, color="tab:red", linestyle="--", linewidth=1, label=f"zoo A2C ({ZOO[env]['zoo_env']}): {zoo_mean}")
+    ax.axhline(zoo_mean, color="tab:red", linestyle="--", linewidth=1, label=f"zoo {ALGO.upper()} ({ZOO[env]['zoo_env']}): {zoo_mean}")
     ax.set_title(f"{ZOO[env]['id']}: deterministic evaluation, {EVAL_EPISODES} episodes")
     ax.set_xlabel("env steps")
     ax.set_ylabel("evaluation return")
@@ -142,14 +159,14 @@ def plot(env: str, runs: list[dict], path: Path) -> None:
 
 def markdown(rows: list[dict], machine: str) -> str:
     lines = [
-        "# rlgrad A2C presets vs rl-baselines3-zoo A2C", "",
-        f"`make bench-zoo` ({machine}). rlgrad: `rlgrad train env=<env>` (default algorithm A2C with the env's "
-        f"preset), {rows[0]['seeds'] if rows else SEEDS} seeds, the zoo's budget, final deterministic evaluation over "
+        f"# rlgrad {ALGO.upper()} presets vs rl-baselines3-zoo {ALGO.upper()}", "",
+        f"`python benchmarks/zoo.py --algo {ALGO}` ({machine}). rlgrad: `rlgrad train algo={ALGO} env=<env>` (the "
+        f"env's preset, tuned/{ALGO}_<env>.yaml), {rows[0]['seeds'] if rows else SEEDS} seeds, the zoo's budget, final deterministic evaluation over "
         f"{EVAL_EPISODES} episodes; mean ± sample std and IQM over seeds, 95 % bootstrap CI of the mean over seeds. "
         "zoo: its benchmark.md, one run, ± over evaluation episodes (another protocol).", "",
         "Long evaluation: each run's last policy over more episodes, on start states of their own; the mean over "
         "seeds (worst seed), the policies' quality without the 20-episode evaluation's noise.", "",
-        "| env | budget | rlgrad mean ± std (seeds) | IQM | 95% CI of mean | worst seed | long evaluation | zoo A2C "
+        f"| env | budget | rlgrad mean ± std (seeds) | IQM | 95% CI of mean | worst seed | long evaluation | zoo {ALGO.upper()} "
         "| >= zoo | wall s | steps/s |",
         "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
@@ -160,13 +177,15 @@ def markdown(rows: list[dict], machine: str) -> str:
                      f"{r['ci_low']:.1f} to {r['ci_high']:.1f} | {r['worst']:.1f} (seed {r['worst_seed']}) | {long} | "
                      f"{r['zoo_mean']} ± {r['zoo_std']} ({r['zoo_env']}) | {'yes' if r['beats_zoo'] else 'no'} | "
                      f"{r['seconds']:.0f} | {r['sps']:,.0f} |")
-    lines += ["", *(f"![{r['id']}](zoo_{r['env']}.png)" for r in rows), ""]
+    lines += ["", *(f"![{r['id']}]({stem()}_{r['env']}.png)" for r in rows), ""]
     return "\n".join(lines)
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--envs", nargs="+", default=list(ZOO), choices=list(ZOO))
+    parser.add_argument("--algo", choices=list(TABLES), default="a2c", help="the zoo table to compare with")
+    parser.add_argument("--envs", nargs="+", choices=sorted({e for table in TABLES.values() for e in table}),
+                        help="default: every env of the algorithm's table")
     parser.add_argument("--seeds", type=int, default=SEEDS)
     parser.add_argument("--first-seed", type=int, default=0)
     parser.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results")
@@ -175,11 +194,17 @@ def main() -> None:
     parser.add_argument("overrides", nargs="*", help="extra Hydra overrides for every run")
     parser.add_argument("--replot", action="store_true", help="rewrite zoo.md and the plots from zoo.json, no training")
     args = parser.parse_args()
+    global ALGO, ZOO
+    ALGO, ZOO = args.algo, TABLES[args.algo]
+    args.envs = args.envs or list(ZOO)
+    unknown = [e for e in args.envs if e not in ZOO]
+    if unknown:
+        parser.error(f"no zoo {ALGO} figure for {', '.join(unknown)}: choose from {', '.join(ZOO)}")
     if args.replot:
-        saved = json.loads((args.out / "zoo.json").read_text())
+        saved = json.loads((args.out / f"{stem()}.json").read_text())
         for row in saved["rows"]:
-            plot(row["env"], [r for r in saved["runs"] if r["env"] == row["env"]], args.out / f"zoo_{row['env']}.png")
-        (args.out / "zoo.md").write_text(markdown(saved["rows"], saved["machine"]))
+            plot(row["env"], [r for r in saved["runs"] if r["env"] == row["env"]], args.out / f"{stem()}_{row['env']}.png")
+        (args.out / f"{stem()}.md").write_text(markdown(saved["rows"], saved["machine"]))
         print(markdown(saved["rows"], saved["machine"]))
         return
     import os
@@ -194,12 +219,13 @@ def main() -> None:
             runs = run_env(env, seeds, args.overrides, Path(scratch), args.long_eval)
             everything += runs
             rows.append(env_row(env, runs))
-            plot(env, runs, args.out / f"zoo_{env}.png")
+            plot(env, runs, args.out / f"{stem()}_{env}.png")
             print(f"{env}: mean {rows[-1]['mean']:.1f} ± {rows[-1]['std']:.1f}, IQM {rows[-1]['iqm']:.1f}, worst "
                   f"{rows[-1]['worst']:.1f}; zoo {rows[-1]['zoo_mean']}", flush=True)
-    rows, everything = merge_saved(args.out / "zoo.json", rows, everything)
-    (args.out / "zoo.json").write_text(json.dumps({"machine": machine, "rows": rows, "runs": everything}, indent=1))
-    (args.out / "zoo.md").write_text(markdown(rows, machine))
+    rows, everything = merge_saved(args.out / f"{stem()}.json", rows, everything)
+    (args.out / f"{stem()}.json").write_text(json.dumps({"machine": machine, "algo": ALGO, "rows": rows,
+                                                         "runs": everything}, indent=1))
+    (args.out / f"{stem()}.md").write_text(markdown(rows, machine))
     print(markdown(rows, machine))
 
 

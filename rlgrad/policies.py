@@ -66,6 +66,7 @@ class PolicyNetwork(nn.Module):
         self.obs_norm = RunningNorm(obs_dim, cfg.obs_clip) if cfg.normalize_obs else None
         self.return_norm = RunningNorm((), reward_clip) if reward_clip is not None else None
         self.has_critic = cfg.critic
+        self.sde_sample_freq = cfg.sde_sample_freq if cfg.sde else -1
         self.shared = cfg.shared or not cfg.critic
         self.detach_critic = cfg.detach_critic
         self.squash_value = cfg.critic_activation == "tanh"

@@ -136,9 +136,12 @@ class Collector:
         stats = EpisodeStats()
         obs[0] = self.obs
         with torch.inference_mode():
-            # gSDE draws its noise weights once per rollout (SB3's sde_sample_freq=-1); None otherwise.
+            # gSDE draws its noise weights at each rollout's start (and every sde_sample_freq steps); None otherwise.
             exploration = self.policy.exploration_noise(N)
+            every = self.policy.sde_sample_freq  # > 0: new noise every that many steps (SB3's sde_sample_freq)
             for t in range(T):
+                if every > 0 and t > 0 and t % every == 0:
+                    exploration = self.policy.exploration_noise(N)
                 actions[t] = self.policy.act(obs[t], exploration=exploration)
                 rewards[t], terminated[t], done[t] = self._env_step(actions[t], obs_out=obs[t + 1])
                 valid[t] = ~self.reset_pending

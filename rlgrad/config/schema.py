@@ -77,6 +77,8 @@ class ModelConfig:
                               "weight)")
     sde: bool = key(False, "Box actions: generalized state-dependent exploration (gSDE): the noise is features @ W, "
                     "W drawn per env at each rollout and held through it (SB3's use_sde, sde_sample_freq=-1)")
+    sde_sample_freq: int = key(-1, "gSDE: draw new noise weights every this many steps within a rollout; -1: once "
+                               "per rollout (SB3's sde_sample_freq)")
     normalize_obs: bool = key(False, "standardize observations with running statistics kept inside the policy "
                               "(saved with the weights, frozen in evaluation, folded into exports)")
     obs_clip: float = key(10.0, "normalized observations are clipped to +-obs_clip")
@@ -87,6 +89,8 @@ class ModelConfig:
         need(all(h >= 1 for h in self.critic_hidden), "model.critic_hidden", self.critic_hidden,
              "a list of positive widths")
         need(self.obs_clip > 0, "model.obs_clip", self.obs_clip, "> 0")
+        need(self.sde_sample_freq == -1 or self.sde_sample_freq >= 1, "model.sde_sample_freq", self.sde_sample_freq,
+             "-1 (once per rollout) or >= 1 (every that many steps)")
 
 
 @dataclass

@@ -35,7 +35,7 @@ sys.path.insert(0, str(ROOT))
 
 from rlgrad.config.compose import compose_config  # noqa: E402
 from rlgrad.parallel.workers import available_cores  # noqa: E402
-from rlgrad.train import train  # noqa: E402
+from rlgrad.run import train  # noqa: E402
 
 COMMON = ["algo=da2c", "env=cartpole", "checkpoint.every_steps=0", "progress=none"]
 SOLVE = ["stop_return=475", "eval.every_steps=5000", "eval.episodes=20", "eval.deterministic=true",

@@ -22,7 +22,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from rlgrad.config.compose import compose_config  # noqa: E402
-from rlgrad.train import train  # noqa: E402
+from rlgrad.run import train  # noqa: E402
 
 BENCH_OVERRIDES = [
     "env=cartpole",

@@ -49,8 +49,8 @@ from rlgrad.analysis.runs import read_eval_curve  # noqa: E402
 from rlgrad.analysis.stats import bootstrap_ci, common_grid, interpolate_curve, iqm, mean_rows  # noqa: E402
 from rlgrad.commands.eval import evaluate_run  # noqa: E402
 from rlgrad.config.compose import compose_config  # noqa: E402
+from rlgrad.run import train  # noqa: E402
 from rlgrad.rundir import EVAL  # noqa: E402
-from rlgrad.train import train  # noqa: E402
 
 # rl-baselines3-zoo benchmark.md (one run each; the ± is over evaluation episodes), per algorithm.
 A2C_ZOO = {

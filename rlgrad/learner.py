@@ -5,8 +5,9 @@ they differ only in their world (what ``exchange`` does with the gradients) and,
 an optimizer whose state lives in shared memory.
 
 The interface a :class:`~rlgrad.trainer.Trainer` drives (``start``, ``update``, ``eval_policy``,
-``stop``, ``state_dict``, ``load_state_dict``, ``close``, ``policy``, ``workers``) is small on purpose: the
-Hogwild launcher implements it too, over its workers' reports.
+``stop``, ``state_dict``, ``load_state_dict``, ``close``, ``policy``, ``workers``,
+``restores_envs``) is small on purpose: the Hogwild launcher implements it too, over its workers'
+reports.
 """
 
 from __future__ import annotations
@@ -49,6 +50,8 @@ def episode_share(left: int, size: int, rank: int) -> int:
 
 class Learner:
     """Updates ``agent.policy`` from the agent's own experience."""
+
+    restores_envs = True  # a checkpoint holds its envs' state (where the backend can save it)
 
     def __init__(self, agent: Agent, optimizer: Optimizer, max_grad_norm: float | None,
                  world: World | None = None, rank: int = 0, lr_at=None, stats_lock=None):

@@ -18,8 +18,8 @@ from rlgrad import checkpoint
 from rlgrad.config.schema import TrainConfig, to_container
 from rlgrad.config.validate import load_config
 from rlgrad.errors import ConfigError
+from rlgrad.run import resolve_run_config
 from rlgrad.rundir import CONFIG as RUN_CONFIG
-from rlgrad.train import resolve_run_config
 
 # Keys (or key prefixes ending in ".") that a resumed run may change.
 RESUMABLE = ("total_steps", "total_episodes", "stop_return", "eval.", "checkpoint.", "log_every_steps", "progress",

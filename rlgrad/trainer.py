@@ -200,7 +200,7 @@ class Trainer:
 
     def load_state_dict(self, payload: dict) -> None:
         restored = self.learner.load_state_dict(payload)
-        if not restored and self.config.parallel.mode != "async":
+        if not restored and self.learner.restores_envs:
             log.warning("the state of env '%s' (%s) was not restored: the training envs start new episodes",
                         self.config.env.id, self.config.env.vectorization)
         self.counters = Counters(**payload["counters"])

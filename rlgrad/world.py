@@ -4,7 +4,7 @@ Four operations cross processes: :meth:`exchange` (once per gradient step: avera
 the env steps, gather the finished episodes, agree on a stop, add up normalization moments),
 :meth:`broadcast_flag` (rank 0's decision after an evaluation), :meth:`gather` (every rank's
 own state for rank 0's checkpoint) and :meth:`all_sum` (a tensor summed over the ranks). :class:`LocalWorld` is one
-process; the world of sync runs (``rlgrad.parallel.world.SyncWorld``) packs an exchange into one
+process; the world of sync runs (``rlgrad.parallel.sync_world.SyncWorld``) packs an exchange into one
 sum over the ranks (torch.distributed's, or shared memory's on one machine).
 """
 

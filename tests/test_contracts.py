@@ -51,12 +51,12 @@ from rlgrad.config.validate import load_config
 from rlgrad.envs.state import get_env_state
 from rlgrad.learner import Learner
 from rlgrad.parallel import hogwild
+from rlgrad.parallel.sync_world import init_local
 from rlgrad.parallel.workers import READY, WorkerGroup
-from rlgrad.parallel.world import init_local
 from rlgrad.rollout import EpisodeStats, Rollout
+from rlgrad.run import train
 from rlgrad.sinks import build_sinks
 from rlgrad.stats import UpdateStats
-from rlgrad.train import train
 from rlgrad.trainer import build_trainer
 
 CELLS = 16

@@ -28,15 +28,15 @@ from rlgrad.build import Agent, build_agent, build_optimizer, build_policy, seed
 from rlgrad.config.validate import load_config
 from rlgrad.errors import ConfigError, PeerLost, WorkerFailed
 from rlgrad.learner import Learner
-from rlgrad.parallel import world as world_module
+from rlgrad.parallel import sync_world as world_module
 from rlgrad.parallel.launch import launch
 from rlgrad.parallel.sync import join_world
+from rlgrad.parallel.sync_world import SharedMemorySum, SharedSlots
 from rlgrad.parallel.torchrun import is_secondary_rank, secondary_rank_overrides
 from rlgrad.parallel.workers import WorkerGroup, other_threads, start_method, warn_if_oversubscribed
-from rlgrad.parallel.world import SharedMemorySum, SharedSlots
 from rlgrad.rollout import EpisodeStats, Rollout
+from rlgrad.run import train
 from rlgrad.stats import UpdateStats
-from rlgrad.train import train
 from rlgrad.trainer import Trainer
 from rlgrad.world import LocalWorld
 

@@ -19,7 +19,7 @@ from rlgrad.envs import envpool_backend, make_vec_env, resolve_vectorization
 from rlgrad.envs.state import get_env_state, set_env_state
 from rlgrad.errors import ConfigError
 from rlgrad.rollout import Collector
-from rlgrad.train import train
+from rlgrad.run import train
 
 
 def env_cfg(env_id: str, vectorization: str = "auto", **kwargs) -> EnvConfig:

@@ -5,7 +5,7 @@ from pathlib import Path
 import pytest
 
 from conftest import compose_config, run_cli, run_main
-from rlgrad.train import train
+from rlgrad.run import train
 
 BAD_TRAIN_ARGS = [
     (["algo=trpo"], "unknown algo 'trpo': choose one of a2c"),

@@ -14,7 +14,7 @@ from rlgrad.artifacts import load_trained_policy
 from rlgrad.commands.eval import eval_command
 from rlgrad.commands.export import export_run, random_observations
 from rlgrad.errors import CheckpointError, UserError
-from rlgrad.train import train
+from rlgrad.run import train
 
 # torch 2.10+ marks TorchScript deprecated; loading it is what a user of format=torchscript does.
 pytestmark = pytest.mark.filterwarnings("ignore:`torch.jit.load` is deprecated:DeprecationWarning")
@@ -224,7 +224,7 @@ def test_an_env_package_of_your_own_trains_evaluates_resumes_and_exports(tmp_pat
     # A run trained from Python after `import myenvs` records no env.imports: it still exports, and
     # evaluating it names the fix (not "this rlgrad version").
     python_run = tmp_path / "python"
-    script = ("import myenvs\nfrom rlgrad.config import compose_config\nfrom rlgrad.train import train\n"
+    script = ("import myenvs\nfrom rlgrad.config import compose_config\nfrom rlgrad.run import train\n"
               f"train(compose_config({', '.join(map(repr, tiny))}, 'env.id=myenvs/Corridor-v0'), {str(python_run)!r})\n")
     done = subprocess.run([sys.executable, "-c", script], cwd=ROOT, env=cli_env(with_package), capture_output=True,
                           text=True, timeout=120)

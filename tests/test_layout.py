@@ -168,7 +168,7 @@ def test_import_rlgrad_registers_the_builtin_envs():
 
 def test_a_training_run_never_imports_the_compiler(tmp_path):
     # torch.optim's classes import torch._dynamo (about a second of start-up); rlgrad's kernels do not.
-    code = (f"import sys; from rlgrad.train import train; "
+    code = (f"import sys; from rlgrad.run import train; "
             f"train({{'total_steps': 200, 'eval': {{'episodes': 2}}, 'progress': 'none'}}, r'{tmp_path}'); "
             f"print('torch._dynamo' in sys.modules)")
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)

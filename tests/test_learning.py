@@ -7,7 +7,7 @@ import torch
 
 from conftest import compose_config
 from rlgrad.config.validate import load_config
-from rlgrad.train import train
+from rlgrad.run import train
 from rlgrad.trainer import build_trainer
 
 

@@ -18,7 +18,7 @@ from rlgrad.envs import make_vec_env
 from rlgrad.evaluation import Evaluator
 from rlgrad.normalization import RunningNorm, merge, moments
 from rlgrad.optim import lr_schedule
-from rlgrad.train import train
+from rlgrad.run import train
 from rlgrad.trainer import build_trainer
 
 NORMALIZED = ("model.normalize_obs=true", "algo.normalize_reward=true", "algo.reward_scale=1.0")

@@ -14,7 +14,7 @@ from rlgrad.build import Agent, build_optimizer, build_policy, seed_everything
 from rlgrad.config.validate import load_config
 from rlgrad.learner import Learner
 from rlgrad.rollout import EpisodeStats, Rollout
-from rlgrad.train import train
+from rlgrad.run import train
 
 OBS_SPACE = gym.spaces.Box(-1.0, 1.0, (4,))
 ACTION_SPACE = gym.spaces.Discrete(2)
@@ -107,7 +107,8 @@ def test_one_ppo_epoch_on_one_whole_minibatch_is_the_a2c_update(normalize):
     batch = rollout()
     same = ("algo.optimizer=adam", "algo.optimizer_eps=1e-5", "algo.lr=0.01", "algo.gamma=0.99", "algo.gae_lambda=0.9",
             "algo.value_coef=0.5", "algo.entropy_coef=0.01", "algo.reward_scale=1.0", "algo.max_grad_norm=0.5",
-            f"algo.normalize_advantages={str(normalize).lower()}", "algo.n_steps=8", "env.num_envs=4")
+            f"algo.normalize_advantages={str(normalize).lower()}", "algo.n_steps=8", "env.num_envs=4",
+            "model.shared=false", "model.critic_hidden=[]")
     a2c, a2c_policy = learner_for("algo=a2c", *same, batch=batch)
     ppo, ppo_policy = learner_for("algo=ppo", *same, "algo.n_epochs=1", "algo.batch_size=32", batch=batch)
     start = params(a2c_policy)

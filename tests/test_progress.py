@@ -6,7 +6,7 @@ import pytest
 
 from conftest import compose_config
 from rlgrad.progress import DROP_ORDER, fit_line, progress_fields
-from rlgrad.train import train
+from rlgrad.run import train
 
 BIG = progress_fields(step=312_345, total=10_000_000, episodes=123_456, recent_return=-123.4, sps=23_456.7,
                       eval_return=-98.7, elapsed=3725.0)

@@ -17,7 +17,7 @@ from rlgrad.atomic import PAUSE_ENV
 from rlgrad.config.validate import load_config
 from rlgrad.errors import CheckpointError, Diverged
 from rlgrad.learner import Learner
-from rlgrad.train import train
+from rlgrad.run import train
 from rlgrad.trainer import build_trainer
 
 RESUME_RUN = ("experiment=smoke", "progress=none", "total_steps=3000", "checkpoint.every_steps=1000",

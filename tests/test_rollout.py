@@ -9,7 +9,7 @@ from rlgrad.config.schema import ModelConfig
 from rlgrad.envs.actions import EnvActions
 from rlgrad.policies import PolicyNetwork
 from rlgrad.rollout import Collector
-from rlgrad.train import train
+from rlgrad.run import train
 
 
 class CountingEnv(gym.Env):

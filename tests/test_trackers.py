@@ -11,8 +11,8 @@ import torch
 
 from conftest import SMOKE, compose_config, read_csv, run_cli, run_main, summary_of
 from rlgrad.errors import ConfigError, exit_code
+from rlgrad.run import train
 from rlgrad.sinks import eval_tags, scalar_tags
-from rlgrad.train import train
 
 # Periodic checkpoints to resume from; the resumed run raises the budget, so it has steps to add.
 RUN = (*SMOKE, "total_steps=600", "checkpoint.every_steps=200", "checkpoint.keep=5")

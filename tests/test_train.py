@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from conftest import compose_config, learning_rows, read_csv, run_cli, run_main
-from rlgrad.train import train
+from rlgrad.run import train
 
 SUMMARY_KEYS = {"status", "algo", "env", "seed", "env_steps", "episodes", "wall_seconds", "final_eval_return",
                 "best_eval_return", "solved_at_step", "error"}

@@ -11,7 +11,7 @@ from rlgrad.commands.eval import evaluate_run
 from rlgrad.config.validate import load_config
 from rlgrad.envs import make_env, make_vec_env
 from rlgrad.errors import ConfigError
-from rlgrad.train import train
+from rlgrad.run import train
 
 
 def test_frozenlake_trains_and_evaluates_with_flatten_observation(tmp_path):

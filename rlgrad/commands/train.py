@@ -242,7 +242,7 @@ def _train_job(cfg: DictConfig, run_dir: Path):
         # (rlgrad.output_subdir). With overwrite=true, Hydra has written this job's .hydra/ there.
         rundir.claim(run_dir, config.overwrite, keep_hydra=hydra_cfg.output_subdir is not None,
                      shown=shown_path(run_dir))
-    from rlgrad.train import train  # torch and the rest: only once a run is about to start
+    from rlgrad.run import train  # torch and the rest: only once a run is about to start
 
     if config.trial_seeds > 1:
         return run_trial(config, run_dir)
@@ -268,7 +268,7 @@ def run_trial(config, trial_dir: Path):
     first seed's error, as a one-seed job would, and ``trial.json`` records every seed's status.
     It is there from the start, so ``rlgrad report`` sees a trial directory, not a run, at any time.
     """
-    from rlgrad.train import train
+    from rlgrad.run import train
 
     seeds = list(range(config.seed, config.seed + config.trial_seeds))
     write_trial_record(trial_dir, {"seeds": seeds, "statuses": []})

@@ -88,6 +88,8 @@ def _worker(rank: int, nprocs: int, link: WorkerLink, config: TrainConfig, polic
 class HogwildLearner:
     """The launcher's side of an async run, behind the learner interface the Trainer drives."""
 
+    restores_envs = False  # every resumed worker starts new episodes: its envs are not in the checkpoint
+
     def __init__(self, config: TrainConfig):
         if resolve_device(config.device).type != "cpu":
             raise ConfigError("parallel=async shares the model in CPU memory: use device=cpu, "

@@ -8,8 +8,8 @@ from pathlib import Path
 from rlgrad.config.schema import TrainConfig
 from rlgrad.errors import ConfigError
 from rlgrad.parallel import hogwild, sync, torchrun
+from rlgrad.parallel.sync_world import init_torchrun, shutdown
 from rlgrad.parallel.workers import warn_if_oversubscribed
-from rlgrad.parallel.world import init_torchrun, shutdown
 from rlgrad.trainer import train_rank
 
 log = logging.getLogger("rlgrad")

@@ -2,7 +2,7 @@
 
 Every rank is a full learner with its own envs and an identical replica of the policy (same seed,
 same initial weights, env seeds offset by rank); each update's one exchange averages the
-gradients (:class:`~rlgrad.parallel.world.SyncWorld`), and every replica takes the same optimizer
+gradients (:class:`~rlgrad.parallel.sync_world.SyncWorld`), and every replica takes the same optimizer
 step on the same averaged gradient, so the replicas stay bit-identical without sending weights.
 A checkpoint holds every rank's own state (RNG, envs, collector), so a resumed run is the run
 left alone, bit for bit.
@@ -26,6 +26,7 @@ from rlgrad import rundir
 from rlgrad.build import resolve_device
 from rlgrad.config.schema import TrainConfig, to_container
 from rlgrad.errors import RunInterrupted, WorkerFailed
+from rlgrad.parallel.sync_world import SharedSlots, SyncWorld, init_local, init_shared
 from rlgrad.parallel.workers import (
     WorkerGroup,
     WorkerLink,
@@ -34,7 +35,6 @@ from rlgrad.parallel.workers import (
     pin_gloo_to_loopback,
     start_method,
 )
-from rlgrad.parallel.world import SharedSlots, SyncWorld, init_local, init_shared
 from rlgrad.trainer import train_rank
 
 log = logging.getLogger("rlgrad")

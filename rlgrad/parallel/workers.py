@@ -39,7 +39,7 @@ from rlgrad.errors import (
     UserError,
     WorkerFailed,
 )
-from rlgrad.parallel.world import shutdown
+from rlgrad.parallel.sync_world import shutdown
 
 if TYPE_CHECKING:
     from multiprocessing.context import ForkContext, ForkServerContext, SpawnContext

@@ -90,3 +90,16 @@ def summary_of(run_dir: Path) -> dict:
 @pytest.fixture
 def compose_cfg():
     return compose_config
+
+
+class FixedBatch:
+    """An agent's algorithm whose collect() returns a given batch: the real algorithm on known data."""
+
+    def __init__(self, algorithm, batch):
+        self.algorithm, self.batch = algorithm, batch
+
+    def collect(self, max_episodes=None):
+        return self.batch
+
+    def __getattr__(self, name):  # minibatches, losses, statistics...: the algorithm's own
+        return getattr(self.algorithm, name)

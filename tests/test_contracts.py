@@ -45,7 +45,7 @@ import pytest
 import torch
 import torch.distributed as dist
 
-from conftest import compose_config, read_csv
+from conftest import FixedBatch, compose_config, read_csv
 from rlgrad.build import build_agent, build_optimizer
 from rlgrad.config.validate import load_config
 from rlgrad.envs.state import get_env_state
@@ -488,19 +488,6 @@ def _sync_rank(rank, nprocs, link, port, config):
 
 
 ROLLOUT_TENSORS = ("obs", "actions", "rewards", "terminated", "done", "valid")
-
-
-class FixedBatch:
-    """The agent's algorithm, given one batch to learn from."""
-
-    def __init__(self, algorithm, batch):
-        self.algorithm, self.batch = algorithm, batch
-
-    def collect(self, max_episodes=None):
-        return self.batch
-
-    def __getattr__(self, name):
-        return getattr(self.algorithm, name)
 
 
 def test_sync_workers_average_their_gradients_into_the_gradient_of_the_whole_batch():

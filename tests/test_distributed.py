@@ -21,7 +21,7 @@ import torch
 import torch.distributed as dist
 import torch.multiprocessing as mp
 
-from conftest import ROOT, SMOKE, compose_config, learning_rows, read_csv
+from conftest import ROOT, SMOKE, FixedBatch, compose_config, learning_rows, read_csv
 from rlgrad import checkpoint
 from rlgrad.algos import make_algorithm
 from rlgrad.build import Agent, build_agent, build_optimizer, build_policy, seed_everything
@@ -120,19 +120,6 @@ def update_config(optimizer: str):
     # gae_lambda < 1 and a small clip norm: the bootstrap, the masks and the clipping all take part.
     return load_config(compose_config(*DA2C, f"algo.optimizer={optimizer}", "algo.gae_lambda=0.9",
                                       "algo.entropy_coef=0.01", "algo.max_grad_norm=0.3"))
-
-
-class FixedBatch:
-    """An algorithm whose collect() returns a given rollout: the real algorithm on known data."""
-
-    def __init__(self, algorithm, batch: Rollout):
-        self.algorithm, self.batch = algorithm, batch
-
-    def collect(self, max_episodes=None) -> Rollout:
-        return self.batch
-
-    def __getattr__(self, name):  # minibatches, losses, statistics...: the algorithm's own
-        return getattr(self.algorithm, name)
 
 
 def ppo_config():

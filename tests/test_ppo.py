@@ -6,7 +6,7 @@ import gymnasium as gym
 import pytest
 import torch
 
-from conftest import SMOKE, compose_config, learning_rows, read_csv
+from conftest import SMOKE, FixedBatch, compose_config, learning_rows, read_csv
 from rlgrad import losses
 from rlgrad.algos import make_algorithm
 from rlgrad.algos.ppo import global_rows
@@ -35,25 +35,12 @@ def rollout(T: int = 8, N: int = 4, seed: int = 0) -> Rollout:
                    steps=int(valid.sum()), episodes=EpisodeStats())
 
 
-class Given:
-    """The real algorithm on a given rollout."""
-
-    def __init__(self, algorithm, batch):
-        self.algorithm, self.batch = algorithm, batch
-
-    def collect(self, max_episodes=None):
-        return self.batch
-
-    def __getattr__(self, name):
-        return getattr(self.algorithm, name)
-
-
 def learner_for(*overrides: str, batch: Rollout):
     config = load_config(compose_config(*SMOKE, *overrides))
     seed_everything(config.seed)
     policy = build_policy(config.model, OBS_SPACE, ACTION_SPACE, config.algo)
     algorithm = make_algorithm(config.algo, policy, None, config)
-    agent = Agent(envs=None, policy=policy, collector=None, algorithm=Given(algorithm, batch))
+    agent = Agent(envs=None, policy=policy, collector=None, algorithm=FixedBatch(algorithm, batch))
     return Learner(agent, build_optimizer(config.algo, policy.parameters()), config.algo.max_grad_norm), policy
 
 

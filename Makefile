@@ -3,14 +3,14 @@ PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-stamp
-EXTRAS := dev,box2d,report,video,export,sweep,fast,mlflow,wandb
+EXTRAS := dev,box2d,report,video,export,sweep,fast,mlflow,wandb,docs
 LOCK := requirements/lock.txt
 LOCK_VENV := .venv-lock
 LATEST := .venv-latest
 COMMA := ,
 
 .DEFAULT_GOAL := help
-.PHONY: help setup lock test-latest train test test-fast smoke lint typecheck check bench bench-compare bench-zoo clean
+.PHONY: help setup lock test-latest train test test-fast smoke lint typecheck docs check bench bench-compare bench-zoo clean
 
 help: ## list the targets
 	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  make %-10s %s\n", $$1, $$2}'
@@ -70,6 +70,12 @@ lint: setup ## ruff
 typecheck: setup ## mypy on rlgrad/
 	$(BIN)/mypy rlgrad hydra_plugins
 
+# CI passes GEN_DOCS=--check: a stale docs/configuration.md fails instead of being written anew.
+GEN_DOCS ?=
+docs: setup ## the documentation site: the generated pages, then mkdocs build --strict (into site/)
+	$(BIN)/python tools/gen_docs.py $(GEN_DOCS)
+	$(BIN)/mkdocs build --strict
+
 bench: setup ## time-to-solve, parallel scaling and start-up benchmarks (minutes)
 	$(BIN)/python benchmarks/time_to_solve.py
 	$(BIN)/python benchmarks/scaling.py
@@ -85,5 +91,5 @@ bench-compare: setup ## rlgrad vs Stable-Baselines3's A2C, side by side (several
 	$(BIN)/python benchmarks/compare.py
 
 clean: ## remove outputs and caches (keeps .venv)
-	rm -rf outputs multirun .pytest_cache .ruff_cache
+	rm -rf outputs multirun site docs/benchmarks/results .pytest_cache .ruff_cache
 	find . -name __pycache__ -type d -prune -not -path './.venv/*' -exec rm -rf {} +

@@ -1,6 +1,7 @@
 """Every config in the package composes, validates and fits its env; the Python API and the CLI
 compose the same config for the same choices; the configs ship in the wheel."""
 
+import shlex
 import subprocess
 import sys
 import zipfile
@@ -13,7 +14,7 @@ from omegaconf import OmegaConf
 from conftest import CONFIG_DIR, ROOT, compose_config, run_cli
 from rlgrad.build import build_policy
 from rlgrad.config.compose import group_options
-from rlgrad.config.schema import to_container
+from rlgrad.config.schema import EnvConfig, key_docs, to_container
 from rlgrad.config.validate import load_config, resolve_stop_return, validate
 from rlgrad.envs import env_spaces
 
@@ -136,10 +137,10 @@ def test_a_key_of_your_own_in_env_kwargs_and_in_wrapper_kwargs_needs_no_plus():
     wrapped = load_config(compose_config("env=cartpole", "env.wrappers=[{ClipReward:{min_reward:-1}}]",
                                          "env.wrappers.0.ClipReward.max_reward=1"))
     assert wrapped.env.wrappers == [{"ClipReward": {"min_reward": -1, "max_reward": 1}}]
-    # README's example of env.kwargs works as written, down to the env taking it.
-    row = next(line for line in (ROOT / "README.md").read_text().splitlines() if line.startswith("| `env.kwargs` |"))
-    example = row.rsplit("|", 2)[1].split(",")[0].strip().strip("`").split()
-    config = load_config(compose_config(*example))
+    # The documented example of env.kwargs (its schema metadata, which the configuration reference
+    # shows) works as written, down to the env taking it.
+    doc = next(doc for doc in key_docs(EnvConfig, "env.") if doc.key == "env.kwargs")
+    config = load_config(compose_config(*shlex.split(doc.example)))
     assert config.env.kwargs == {"mode": "random"}
     observation_space, _ = env_spaces(config.env)
     assert observation_space.shape == (64,)

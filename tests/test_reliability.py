@@ -257,7 +257,7 @@ def test_the_command_printed_after_sigterm_of_an_envpool_run_works_as_printed(tm
 def test_an_interrupted_sweep_job_says_how_to_continue_and_its_summary_holds_the_command(tmp_path, capsys,
                                                                                         monkeypatch, signum):
     """What a SLURM job leaves when SLURM stops it (SIGTERM) or submitit warns of its time limit
-    (SIGUSR2): the command in its log and in summary.json, which the README's requeue loop runs."""
+    (SIGUSR2): the command in its log and in summary.json, which the requeue loop of docs/sweeps.md runs."""
     pytest.importorskip("envpool")
     sweep = tmp_path / "sweep"
     signal_at_update(monkeypatch, 3, signum)

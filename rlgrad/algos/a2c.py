@@ -28,15 +28,20 @@ else:  # composing a config imports this module: torch comes with the first upda
 class ActorCriticConfig(AlgoConfig):
     """A2C's keys (n-step and PPO share them); the defaults are tuned for time-to-solve on CartPole-v1."""
 
-    n_steps: int = key(5, "steps per env between updates (1: fully online)")
-    gae_lambda: float = key(0.95, "GAE(lambda): 1 gives plain n-step returns, 0 one-step TD")
-    value_coef: float = key(0.5, "weight of the critic's loss")
-    entropy_coef: float = key(0.0, "weight of the entropy bonus")
-    normalize_advantages: bool = key(False, "standardize the advantages over the update's valid rows")
-    reward_scale: float = key(0.1, "rewards are multiplied by it for learning (logged returns stay raw)")
+    n_steps: int = key(5, "steps per env between updates (1: fully online)", example="algo.n_steps=20")
+    gae_lambda: float = key(0.95, "GAE(lambda): 1 gives plain n-step returns, 0 one-step TD",
+                            example="algo.gae_lambda=1.0")
+    value_coef: float = key(0.5, "weight of the critic's loss", example="algo.value_coef=0.25")
+    entropy_coef: float = key(0.0, "weight of the entropy bonus", example="algo.entropy_coef=0.01")
+    normalize_advantages: bool = key(False, "standardize the advantages over the update's valid rows",
+                                     example="algo.normalize_advantages=true")
+    reward_scale: float = key(0.1, "rewards are multiplied by it for learning (logged returns stay raw)",
+                              example="algo.reward_scale=1.0")
     normalize_reward: bool = key(False, "divide rewards (for learning) by the running std of the discounted return, "
-                                 "clipped to +-reward_clip: SB3's VecNormalize(norm_reward=True)")
-    reward_clip: float = key(10.0, "the clip of normalize_reward's scaled rewards")
+                                 "clipped to +-reward_clip: SB3's VecNormalize(norm_reward=True)",
+                                 example="algo.normalize_reward=true algo.reward_scale=1.0")
+    reward_clip: float = key(10.0, "the clip of normalize_reward's scaled rewards",
+                             example="algo.normalize_reward=true algo.reward_clip=5")
 
     def check(self) -> None:
         super().check()
@@ -56,8 +61,8 @@ class DA2CConfig(ActorCriticConfig):
     """``algo=da2c``: A2C with a parallel layout. ``algo.workers`` / ``algo.mode`` are the first
     version's names of ``parallel.workers`` / ``parallel.mode``, kept so its commands still work."""
 
-    workers: int | None = key(None, "alias of parallel.workers")
-    mode: str | None = key(None, "alias of parallel.mode", choices=("none", "sync", "async"))
+    workers: int | None = key(None, "alias of parallel.workers", example="algo.workers=4")
+    mode: str | None = key(None, "alias of parallel.mode", choices=("none", "sync", "async"), example="algo.mode=async")
 
     def settle(self, config) -> None:
         """The aliases win over parallel.*, then mirror what the run uses."""

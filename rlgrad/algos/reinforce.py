@@ -23,13 +23,17 @@ else:  # composing a config imports this module: torch comes with the first upda
 class ReinforceConfig(AlgoConfig):
     """The book's CartPole settings."""
 
-    lr: float = key(0.0009, "learning rate")
-    optimizer: str = key("adam", "adam | rmsprop", choices=("adam", "rmsprop"))
-    max_grad_norm: float | None = key(None, "clip the global gradient norm to this; null: no clipping")
-    episodes_per_update: int = key(1, "whole episodes per update (rounded up to whole rounds of env.num_envs)")
+    lr: float = key(0.0009, "learning rate (> 0)", example="algo.lr=0.002")
+    optimizer: str = key("adam", "adam | rmsprop", choices=("adam", "rmsprop"), example="algo.optimizer=rmsprop")
+    max_grad_norm: float | None = key(None, "clip the global gradient norm to this; null: no clipping",
+                                      example="algo.max_grad_norm=1.0")
+    episodes_per_update: int = key(1, "whole episodes per update (rounded up to whole rounds of env.num_envs)",
+                                   example="algo.episodes_per_update=4")
     returns: str = key("reward_to_go", "reward_to_go (discounted G_t from step t) | book (the book's "
-                       "discount_rewards: gamma^t x the undiscounted reward-to-go, scaled to max 1)", choices=("reward_to_go", "book"))
-    normalize_returns: bool = key(False, "standardize G_t over the update's batch")
+                       "discount_rewards: gamma^t x the undiscounted reward-to-go, scaled to max 1)",
+                       choices=("reward_to_go", "book"), example="algo.returns=book")
+    normalize_returns: bool = key(False, "standardize G_t over the update's batch",
+                                  example="algo.normalize_returns=true")
 
     def check(self) -> None:
         super().check()

@@ -23,10 +23,12 @@ from rlgrad.errors import ConfigError
 CONFIG_DIR = Path(__file__).resolve().parent.parent / "configs"
 
 
-def key(default: Any = MISSING, help: str = "", choices: tuple = (), factory: Any = None) -> Any:  # noqa: A002
-    """A schema field: ``default`` (or ``factory()`` for lists and dicts), its ``help`` and, for a key
-    that takes named values, its ``choices``."""
-    metadata = {"help": help, "choices": tuple(choices)}
+def key(default: Any = MISSING, help: str = "", choices: tuple = (), factory: Any = None,  # noqa: A002
+        example: str = "") -> Any:
+    """A schema field: ``default`` (or ``factory()`` for lists and dicts), its ``help``, for a key
+    that takes named values its ``choices``, and an ``example`` of the key on the command line
+    (``rlgrad train`` arguments, as the configuration reference shows them)."""
+    metadata = {"help": help, "choices": tuple(choices), "example": example}
     if factory is not None:
         return field(default_factory=factory, metadata=metadata)
     return field(default=default, metadata=metadata)
@@ -41,21 +43,31 @@ def need(ok: bool, name: str, value: Any, rule: str) -> None:
 @dataclass
 class EnvConfig:
     id: str = key(help="any registered gymnasium id (an env option sets it); module:id imports the module first, "
-                       "as gymnasium.make does (recorded as env.imports=[module] and the id)")
+                       "as gymnasium.make does (recorded as env.imports=[module] and the id); flat Box observations "
+                       "(any other through env.wrappers), Discrete or 1-D Box actions",
+                  example="env.id=Acrobot-v1")
     imports: list[str] = key(factory=list, help="modules imported before env.id is looked up: packages that register "
                              "envs of their own (rl-zoo's --gym-packages); recorded, so rlgrad eval and resume= "
-                             "import them again")
-    name: str | None = key(None, "short name in the run directory's path; null: from the id (CartPole-v1: cartpole)")
-    num_envs: int = key(16, "parallel copies stepped together (one batched forward per step)")
+                             "import them again", example="'env.imports=[myenvs]' env.id=myenvs/Corridor-v0")
+    name: str | None = key(None, "short name in the run directory's path; null: from the id (CartPole-v1: cartpole)",
+                           example="env.name=acro")
+    num_envs: int = key(16, "parallel copies stepped together (one batched forward per step)",
+                        example="env.num_envs=32")
     vectorization: str = key("auto", "auto (recorded as what it picked) | vector (the env's own numpy-vectorized "
                              "version) | envpool (C++ batched envs, the fast extra) | sync (one process) | async "
-                             "(a process per env)", choices=("auto", "vector", "envpool", "sync", "async"))
-    max_episode_steps: int | None = key(None, "time limit; null keeps the env's registered limit")
+                             "(a process per env)", choices=("auto", "vector", "envpool", "sync", "async"),
+                             example="env.vectorization=async")
+    max_episode_steps: int | None = key(None, "time limit; null keeps the env's registered limit",
+                                        example="env.max_episode_steps=200")
     solved: float | None = key(None, "the return that counts as solving it (stop_return=solved); null: the "
-                               "gymnasium spec's reward_threshold, or rlgrad's own for ids whose spec has none")
-    kwargs: dict[str, Any] = key(factory=dict, help="passed to gymnasium.make (env.kwargs.continuous=true adds one)")
+                               "gymnasium spec's reward_threshold, or rlgrad's own for ids whose spec has none",
+                               example="env.solved=-150")
+    kwargs: dict[str, Any] = key(factory=dict, help="passed to gymnasium.make; a key of your own needs no + "
+                                 "(env.kwargs.continuous=true adds one), nor do the kwargs of env.wrappers entries",
+                                 example="env=gridworld env.kwargs.mode=random")
     wrappers: list[Any] = key(factory=list, help="gymnasium wrappers applied to each env copy, in order: names "
-                              "(FlattenObservation) or {name: {kwarg: value}}; rlgrad eval applies them too")
+                              "(FlattenObservation) or {name: {kwarg: value}}; rlgrad eval applies them too",
+                              example="'env.wrappers=[{FrameStackObservation:{stack_size:4}},FlattenObservation]'")
 
 
 ACTIVATIONS = ("tanh", "relu", "leaky_relu", "elu", "gelu")  # rlgrad.policies maps each to its module
@@ -63,23 +75,32 @@ ACTIVATIONS = ("tanh", "relu", "leaky_relu", "elu", "gelu")  # rlgrad.policies m
 
 @dataclass
 class ModelConfig:
-    name: str = key("actor_critic", "the model option this config came from (model=mlp | actor_critic)")
-    hidden: list[int] = key(factory=lambda: [64, 64], help="trunk layer widths")
-    activation: str = key("tanh", "the trunk's activation", choices=ACTIVATIONS)
-    critic: bool = key(True, "add a value head (actor-critic); false: policy only")
-    shared: bool = key(True, "actor and critic share the trunk; false: two separate networks")
-    critic_hidden: list[int] = key(factory=lambda: [64], help="the critic head's own layers")
-    critic_activation: str = key("none", "none | tanh (the book squashes V(s) with tanh)", choices=("none", "tanh"))
-    detach_critic: bool = key(False, "stop the critic's gradient at the shared trunk")
+    name: str = key("actor_critic", "the model option this config came from (model=mlp | actor_critic)",
+                    example="model=mlp")
+    hidden: list[int] = key(factory=lambda: [64, 64], help="trunk layer widths", example="model.hidden=[128,128]")
+    activation: str = key("tanh", "the trunk's activation", choices=ACTIVATIONS, example="model.activation=relu")
+    critic: bool = key(True, "add a value head (actor-critic); false: policy only",
+                       example="algo=reinforce model=actor_critic model.critic=false")
+    shared: bool = key(True, "actor and critic share the trunk; false: two separate networks",
+                       example="model.shared=false")
+    critic_hidden: list[int] = key(factory=lambda: [64], help="the critic head's own layers",
+                                   example="model.critic_hidden=[25]")
+    critic_activation: str = key("none", "none | tanh (the book squashes V(s) with tanh)", choices=("none", "tanh"),
+                                 example="model.critic_activation=tanh")
+    detach_critic: bool = key(False, "stop the critic's gradient at the shared trunk",
+                              example="model.detach_critic=true")
     init: str = key("orthogonal", "orthogonal (CleanRL's and SB3's gains) | default (torch's)",
-                    choices=("orthogonal", "default"))
+                    choices=("orthogonal", "default"), example="model.init=default")
     log_std_init: float = key(0.0, "Gaussian policies: initial log standard deviation (with sde: of each noise "
-                              "weight)")
+                              "weight)", example="env=pendulum model.log_std_init=-1")
     sde: bool = key(False, "Box actions: generalized state-dependent exploration (gSDE): the noise is features @ W, "
-                    "W drawn per env at each rollout and held through it (SB3's use_sde, sde_sample_freq=-1)")
+                    "W drawn per env at each rollout and held through it (SB3's use_sde, sde_sample_freq=-1)",
+                    example="env.id=MountainCarContinuous-v0 model.sde=true model.log_std_init=-2")
     normalize_obs: bool = key(False, "standardize observations with running statistics kept inside the policy "
-                              "(saved with the weights, frozen in evaluation, folded into exports)")
-    obs_clip: float = key(10.0, "normalized observations are clipped to +-obs_clip")
+                              "(saved with the weights, frozen in evaluation, folded into exports)",
+                              example="model.normalize_obs=true")
+    obs_clip: float = key(10.0, "normalized observations are clipped to +-obs_clip",
+                          example="model.normalize_obs=true model.obs_clip=5")
 
     def check(self) -> None:
         need(len(self.hidden) >= 1 and all(h >= 1 for h in self.hidden), "model.hidden", self.hidden,
@@ -93,14 +114,17 @@ class ModelConfig:
 class AlgoConfig:
     """The keys every algorithm has; each algorithm's module subclasses it with its own."""
 
-    name: str = key(help="the algorithm (rlgrad/algos/: one module each)")
-    lr: float = key(2e-3, "learning rate")
-    lr_schedule: str = key("constant", "constant | linear (from lr down to 0 at total_steps: the zoo's lin_<lr>)",
-                           choices=("constant", "linear"))
-    gamma: float = key(0.99, "discount factor")
+    name: str = key(help="the algorithm, chosen with algo=<name> (rlgrad/algos/: one module each); names the "
+                         "run directory", example="algo=nstep")
+    lr: float = key(2e-3, "learning rate (> 0)", example="algo.lr=3e-4")
+    lr_schedule: str = key("constant", "constant | linear (from lr down to 0 at total_steps: the zoo's lin_<lr>; "
+                           "a function of the step count, so a resumed run follows it)",
+                           choices=("constant", "linear"), example="algo.lr_schedule=linear")
+    gamma: float = key(0.99, "discount factor, in (0, 1]", example="algo.gamma=0.98")
     optimizer: str = key("rmsprop", "adam | rmsprop (alpha 0.99, eps 1e-5: Stable-Baselines3's A2C)",
-                         choices=("adam", "rmsprop"))
-    max_grad_norm: float | None = key(0.5, "clip the global gradient norm to this; null: no clipping")
+                         choices=("adam", "rmsprop"), example="algo.optimizer=adam")
+    max_grad_norm: float | None = key(0.5, "clip the global gradient norm to this; null: no clipping",
+                                      example="algo.max_grad_norm=null")
 
     def check(self) -> None:
         """Range checks that types cannot express; an algorithm adds its own keys' checks."""
@@ -120,54 +144,65 @@ class AlgoConfig:
 @dataclass
 class ParallelConfig:
     mode: str = key("none", "none (one process) | sync (averaged gradients) | async (Hogwild, shared model)",
-                    choices=("none", "sync", "async"))
-    workers: int = key(1, "learning processes, each with env.num_envs envs; torchrun's world size wins")
+                    choices=("none", "sync", "async"), example="parallel=sync")
+    workers: int = key(1, "learning processes, each with env.num_envs envs; torchrun's world size wins",
+                       example="parallel=sync parallel.workers=4")
     start_method: str = key("auto", "how this machine's workers start: auto (fork for CPU workers on Linux: they "
                             "inherit the imported torch; spawn otherwise) | fork | spawn",
-                            choices=("auto", "fork", "spawn"))
+                            choices=("auto", "fork", "spawn"), example="parallel=sync parallel.start_method=spawn")
     lr_scaling: str = key("none", "sync runs average the gradients of W times the samples: algo.lr is multiplied by "
                           "sqrt(W) (parallel=sync sets it), W (linear) or 1 (none)",
-                          choices=("none", "sqrt", "linear"))
+                          choices=("none", "sqrt", "linear"), example="parallel=sync parallel.lr_scaling=none")
 
 
 @dataclass
 class LoggerConfig:
-    csv: bool = key(False, "metrics.csv, eval.csv, episodes.csv (switched on by choosing it: logger=[csv,...])")
-    tensorboard: bool = key(False, "TensorBoard event files in tb/")
-    mlflow: bool = key(False, "an MLflow run (the mlflow extra); settings under mlflow.*")
-    wandb: bool = key(False, "a Weights & Biases run (the wandb extra); settings under wandb.*")
-    strict: bool = key(False, "a tracker that fails stops the run (default: one warning, the other sinks go on)")
+    csv: bool = key(False, "metrics.csv, eval.csv, episodes.csv (switched on by choosing it: logger=[csv,...])",
+                    example="'logger=[csv,wandb]'")
+    tensorboard: bool = key(False, "TensorBoard event files in tb/", example="'logger=[csv,tensorboard]'")
+    mlflow: bool = key(False, "an MLflow run (the mlflow extra); settings under mlflow.*",
+                       example="'logger=[csv,tensorboard,mlflow]'")
+    wandb: bool = key(False, "a Weights & Biases run (the wandb extra); settings under wandb.*",
+                      example="'logger=[csv,wandb]'")
+    strict: bool = key(False, "a tracker that fails stops the run (default: one warning, the other sinks go on)",
+                       example="'logger=[csv,mlflow]' logger.strict=true")
 
 
 @dataclass
 class MlflowConfig:
-    tracking_uri: str | None = key(None, "null: MLFLOW_TRACKING_URI, else mlflow's default store")
-    experiment: str | None = key(None, "null: MLFLOW_EXPERIMENT_NAME, else rlgrad")
+    tracking_uri: str | None = key(None, "null: MLFLOW_TRACKING_URI, else mlflow's default store",
+                                   example="mlflow.tracking_uri=sqlite:///mlflow.db")
+    experiment: str | None = key(None, "null: MLFLOW_EXPERIMENT_NAME, else rlgrad",
+                                 example="mlflow.experiment=cartpole")
 
 
 @dataclass
 class WandbConfig:
-    project: str | None = key(None, "null: WANDB_PROJECT, else rlgrad")
-    entity: str | None = key(None, "a team or user; null: WANDB_ENTITY")
-    group: str | None = key(None, "W&B's run group; null: the sweep variant (algo, env and the swept values)")
-    tags: list[str] = key(factory=list, help="W&B run tags")
+    project: str | None = key(None, "null: WANDB_PROJECT, else rlgrad", example="wandb.project=a2c-study")
+    entity: str | None = key(None, "a team or user; null: WANDB_ENTITY", example="wandb.entity=my-team")
+    group: str | None = key(None, "W&B's run group; null: the sweep variant (algo, env and the swept values)",
+                            example="wandb.group=a2c-seeds")
+    tags: list[str] = key(factory=list, help="W&B run tags", example="'wandb.tags=[a2c,baseline]'")
     mode: str | None = key(None, "online | offline (files kept, synced later with wandb sync) | disabled; null: "
-                           "WANDB_MODE", choices=("online", "offline", "disabled"))
+                           "WANDB_MODE", choices=("online", "offline", "disabled"), example="wandb.mode=offline")
     dir: str | None = key(None, "where W&B writes its files (a wandb/ folder in it); null: WANDB_DIR, else the run "
-                          "directory")
+                          "directory", example="wandb.dir=/scratch/wandb")
 
 
 @dataclass
 class EvalConfig:
-    every_steps: int = key(5000, "env steps between evaluations (0: only at the end)")
-    episodes: int = key(20, "episodes per evaluation")
-    deterministic: bool = key(True, "argmax / mean action; false samples like training")
+    every_steps: int = key(5000, "env steps between evaluations (0: only at the end)", example="eval.every_steps=10000")
+    episodes: int = key(20, "episodes per evaluation, played at once on envs of their own", example="eval.episodes=50")
+    deterministic: bool = key(True, "argmax / mean action; false samples like training (from a generator of the "
+                              "evaluation's own: how often a run evaluates never changes its training)",
+                              example="eval.deterministic=false")
 
 
 @dataclass
 class CheckpointConfig:
-    every_steps: int = key(50_000, "env steps between periodic checkpoints (0: only at the end)")
-    keep: int = key(3, "periodic step_<n>.pt files kept beside last.pt and best.pt")
+    every_steps: int = key(50_000, "env steps between periodic checkpoints (0: only at the end)",
+                           example="checkpoint.every_steps=10000")
+    keep: int = key(3, "periodic step_<n>.pt files kept beside last.pt and best.pt", example="checkpoint.keep=0")
 
 
 SUMMARY_METRICS = ("best_eval_return", "final_eval_return", "solved_at_step", "env_steps", "wall_seconds")
@@ -175,7 +210,8 @@ SUMMARY_METRICS = ("best_eval_return", "final_eval_return", "solved_at_step", "e
 
 @dataclass
 class TrainConfig:
-    algo: Any = key(None, "the algorithm's keys (one schema per algorithm, picked by algo.name)")
+    algo: Any = key(None, "the algorithm's keys (one schema per algorithm, picked by algo.name)",
+                    example="algo=reinforce")
     env: EnvConfig = key(factory=EnvConfig, help="the environment")
     model: ModelConfig = key(factory=ModelConfig, help="the policy network")
     parallel: ParallelConfig = key(factory=ParallelConfig, help="the process layout")
@@ -184,25 +220,35 @@ class TrainConfig:
     wandb: WandbConfig = key(factory=WandbConfig, help="Weights & Biases settings (logger=[...,wandb])")
     eval: EvalConfig = key(factory=EvalConfig, help="periodic evaluation")
     checkpoint: CheckpointConfig = key(factory=CheckpointConfig, help="checkpoints")
-    seed: int = key(0, "seeds python, numpy, torch and the envs (0 is a valid seed)")
-    total_steps: int = key(500_000, "budget in env steps (all workers together)")
-    total_episodes: int | None = key(None, "budget in training episodes (all workers together); null: none")
-    stop_return: Any = key(None, "stop early at this evaluation return: a number, solved (env.solved) or null (never)")
-    log_every_steps: int = key(2000, "env steps between rows of metrics.csv")
-    torch_threads: int = key(1, "small nets run fastest on one thread; also keeps sweeps from oversubscribing")
-    device: str = key("cpu", "cpu | cuda | auto", choices=("cpu", "cuda", "auto"))
-    resume: str | None = key(None, "a run directory to continue")
+    seed: int = key(0, "seeds python, numpy, torch and the envs (0 is a valid seed)", example="seed=3")
+    total_steps: int = key(500_000, "budget in env steps (all workers together); an integer: 1e6 is a float and is "
+                           "refused", example="total_steps=1000000")
+    total_episodes: int | None = key(None, "budget in training episodes (all workers together), beside "
+                                     "total_steps: whichever is reached first ends the run; null: none",
+                                     example="algo=reinforce total_episodes=500")
+    stop_return: Any = key(None, "stop early at this evaluation return: a number, solved (env.solved) or null (never)",
+                           example="stop_return=solved")
+    log_every_steps: int = key(2000, "env steps between rows of metrics.csv (and TensorBoard points)",
+                               example="log_every_steps=500")
+    torch_threads: int = key(1, "small nets run fastest on one thread; also keeps sweeps from oversubscribing",
+                             example="torch_threads=2")
+    device: str = key("cpu", "cpu | cuda | auto", choices=("cpu", "cuda", "auto"), example="device=auto")
+    resume: str | None = key(None, "a run directory to continue",
+                             example="resume=outputs/a2c-cartpole/2026-01-01_12-00-00-000000")
     resume_new_episodes: bool = key(False, "resume= of a run whose envs could not be saved (envpool, Box2D): "
-                                    "continue with new episodes instead of refusing")
+                                    "continue with new episodes instead of refusing",
+                                    example="resume=RUN_DIR resume_new_episodes=true")
     overwrite: bool = key(False, "train into a directory that already holds a run, replacing it; false: refused, "
-                          "naming the run and resume= to continue it")
-    optimized_metric: str | None = key(None, "summary field returned to sweepers (Optuna)", choices=SUMMARY_METRICS)
+                          "naming the run and resume= to continue it", example="hydra.run.dir=runs/a overwrite=true")
+    optimized_metric: str | None = key(None, "summary field returned to sweepers (Optuna)", choices=SUMMARY_METRICS,
+                                       example="hparams_search=a2c_cartpole optimized_metric=final_eval_return")
     trial_seeds: int = key(1, "seeds per sweep job: seed..seed+N-1, each a run directory seed_<s>/, aggregated by "
-                           "trial_aggregate")
+                           "trial_aggregate", example="hparams_search=a2c_cartpole trial_seeds=3")
     trial_aggregate: str = key("mean", "how a trial's seeds combine into optimized_metric",
-                               choices=("mean", "iqm", "min"))
+                               choices=("mean", "iqm", "min"),
+                               example="hparams_search=a2c_cartpole trial_seeds=3 trial_aggregate=iqm")
     progress: str = key("auto", "auto (bar on a terminal, log lines otherwise) | bar | log | none",
-                        choices=("auto", "bar", "log", "none"))
+                        choices=("auto", "bar", "log", "none"), example="progress=log")
 
 
 # Config groups a user chooses from (rlgrad train --help lists these, not the internal ones).
@@ -221,6 +267,7 @@ class KeyDoc:
     default: Any
     help: str
     choices: tuple
+    example: str = ""
 
 
 def _type_name(annotation: Any) -> str:
@@ -238,7 +285,7 @@ def key_docs(schema: type, prefix: str = "") -> list[KeyDoc]:
         elif f.name != "algo" or prefix:
             default = nested() if nested is not None else (None if f.default is MISSING else f.default)
             docs.append(KeyDoc(prefix + f.name, _type_name(f.type), default, f.metadata.get("help", ""),
-                               f.metadata.get("choices", ())))
+                               f.metadata.get("choices", ()), f.metadata.get("example", "")))
     return docs
 
 

@@ -172,7 +172,7 @@ def suggest_key(key: str, value: str | None = None, overrides: list[str] | tuple
             found = owners(other[0][len("algo."):])
             return f"did you mean {other[0]}? it is a key of algo={found[0]}, not of algo={algo_name}"
     close = close or difflib.get_close_matches(key, keys, n=2, cutoff=0.6)
-    return f"did you mean {' or '.join(close)}?" if close else "see README.md for every key"
+    return f"did you mean {' or '.join(close)}?" if close else "rlgrad train --help lists every key"
 
 
 def _merge(schema: type, node: Any, prefix: str) -> Any:

@@ -1,7 +1,6 @@
 # @package _global_
 # A shorter A2C run on Pendulum-v1: env=pendulum's preset (gSDE, gamma 0.98, normalization, linear
-# lr) with the first version's 8 envs x 8 steps and 200k steps, about 16 s on 2 cores (README
-# "Environments").
+# lr) with the first version's 8 envs x 8 steps and 200k steps, about 16 s on 2 cores (docs/environments.md).
 defaults:
   - override /env: pendulum
   - override /algo: a2c

@@ -6,7 +6,7 @@
 # limit first); rlgrad saves checkpoints/last.pt and a summary with status "interrupted" whose
 # continue_with (also in the job's log) is the command that continues the run: `rlgrad train
 # resume=RUN_DIR`, plus resume_new_episodes=true where the envs could not be saved (envpool).
-# README: SLURM.
+# docs/sweeps.md: "Clusters (SLURM)".
 defaults:
   - submitit_slurm
   - _self_

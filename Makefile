@@ -74,7 +74,8 @@ typecheck: setup ## mypy on rlgrad/
 GEN_DOCS ?=
 docs: setup ## the documentation site: the generated pages, then mkdocs build --strict (into site/)
 	$(BIN)/python tools/gen_docs.py $(GEN_DOCS)
-	$(BIN)/mkdocs build --strict
+	# Material prints a notice about MkDocs 2 at every build: not ours to act on, so it is muted.
+	NO_MKDOCS_2_WARNING=1 $(BIN)/mkdocs build --strict
 
 bench: setup ## time-to-solve, parallel scaling and start-up benchmarks (minutes)
 	$(BIN)/python benchmarks/time_to_solve.py

@@ -7,10 +7,14 @@ EXTRAS := dev,box2d,report,video,export,sweep,fast,mlflow,wandb
 LOCK := requirements/lock.txt
 LOCK_VENV := .venv-lock
 LATEST := .venv-latest
+# The SB3 side of benchmarks/compare.py: the lock plus stable-baselines3, apart from .venv (which
+# stays exactly the lock, as setup checks).
+BENCH_VENV := .venv-bench
+BENCH_STAMP := $(BENCH_VENV)/.installed-stamp
 COMMA := ,
 
 .DEFAULT_GOAL := help
-.PHONY: help setup lock test-latest train test test-fast smoke lint typecheck check bench bench-compare bench-zoo clean
+.PHONY: help setup lock test-latest train test test-fast smoke lint typecheck check bench bench-venv bench-compare bench-zoo clean
 
 help: ## list the targets
 	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  make %-10s %s\n", $$1, $$2}'
@@ -78,11 +82,24 @@ bench: setup ## time-to-solve, parallel scaling and start-up benchmarks (minutes
 bench-zoo: setup ## rlgrad's presets vs rl-baselines3-zoo's A2C table (about 12 minutes; writes benchmarks/results/)
 	$(BIN)/python benchmarks/zoo.py
 
-bench-compare: setup ## rlgrad vs Stable-Baselines3's A2C, side by side (several minutes)
-	# The bench extra (stable-baselines3) is for this target alone. torch==2.13.0 holds the CPU build:
-	# should SB3 ever ask for another torch, pip fails instead of pulling a multi-GB CUDA build.
-	$(BIN)/python -m pip install --quiet -e ".[bench]" torch==2.13.0
-	$(BIN)/python benchmarks/compare.py
+bench-venv: $(BENCH_STAMP) ## create .venv-bench: the lock plus stable-baselines3, for compare.py's SB3 side
+
+$(BENCH_STAMP): pyproject.toml $(LOCK)
+	test -x $(BENCH_VENV)/bin/python || $(PYTHON) -m venv $(BENCH_VENV)
+	# As setup: the CPU build of torch first, alone, then the lock as it is.
+	$(BENCH_VENV)/bin/python -m pip install --quiet --no-deps torch==2.13.0
+	$(BENCH_VENV)/bin/python -m pip install --quiet --no-deps -r $(LOCK)
+	# torch==2.13.0 holds the CPU build: should SB3 ever ask for another torch, pip fails instead
+	# of pulling a multi-GB CUDA build.
+	$(BENCH_VENV)/bin/python -m pip install --quiet "stable-baselines3>=2.3" torch==2.13.0
+	$(BENCH_VENV)/bin/python -m pip check
+	touch $(BENCH_STAMP)
+
+# make bench-compare COMPARE_ALGO=ppo: rlgrad's PPO presets vs SB3's PPO (benchmarks/results/compare_ppo.md).
+COMPARE_ALGO ?= a2c
+bench-compare: setup bench-venv ## rlgrad vs Stable-Baselines3 side by side, A2C (COMPARE_ALGO=ppo: PPO) (several minutes)
+	# rlgrad runs in .venv, SB3 in .venv-bench.
+	$(BIN)/python benchmarks/compare.py --algo $(COMPARE_ALGO) --sb3-python $(BENCH_VENV)/bin/python
 
 clean: ## remove outputs and caches (keeps .venv)
 	rm -rf outputs multirun .pytest_cache .ruff_cache

@@ -1,0 +1,93 @@
+"""benchmarks/compare.py and its SB3 side without Stable-Baselines3: the SB3 side's zoo settings are
+rlgrad's presets, each setup's budgets are the configs', the helpers and the refusal where SB3 is
+missing. Nothing here imports SB3 or trains."""
+
+import doctest
+import importlib.util
+import subprocess
+import sys
+
+import pytest
+
+from conftest import ROOT, compose_config
+
+
+def load_script(name: str):
+    spec = importlib.util.spec_from_file_location(f"bench_{name}", ROOT / "benchmarks" / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module  # dataclasses look their module up there
+    spec.loader.exec_module(module)
+    return module
+
+
+compare = load_script("compare")
+sb3_side = load_script("sb3_side")
+
+# SB3's PPO defaults (stable_baselines3/ppo/ppo.py, ActorCriticPolicy's Adam eps) beside rlgrad's key
+# for each: a preset that leaves a key to its default must leave SB3's.
+SB3_PPO_DEFAULTS = {"learning_rate": ("lr", 3e-4), "clip_range": ("clip_range", 0.2),
+                    "clip_range_vf": ("clip_range_vf", None), "target_kl": ("target_kl", None),
+                    "normalize_advantage": ("normalize_advantages", True), "vf_coef": ("value_coef", 0.5),
+                    "max_grad_norm": ("max_grad_norm", 0.5), "optimizer_eps": ("optimizer_eps", 1e-5)}
+# The zoo's keys that rlgrad names otherwise.
+RLGRAD_KEY = {"ent_coef": "entropy_coef", "learning_rate": "lr"}
+
+
+@pytest.mark.parametrize("env", ["cartpole", "lunarlander"])
+def test_the_sb3_ppo_side_runs_rlgrads_ppo_presets_settings(env):
+    overrides, env_id, _ = compare.SETUPS["ppo"].sps_envs[env]
+    cfg = compose_config(*compare.SETUPS["ppo"].overrides, *overrides)
+    zoo = sb3_side.ZOO["ppo"][env_id]
+    assert cfg.env.id == env_id
+    assert (cfg.env.num_envs, cfg.total_steps) == (zoo["n_envs"], zoo["n_timesteps"])
+    assert not zoo["normalize"] and not cfg.model.normalize_obs and not cfg.algo.normalize_reward
+    kwargs = dict(zoo["kwargs"])
+    for name in sb3_side.SCHEDULED:  # lin_<value>: rlgrad's value with a linear schedule
+        value = kwargs.pop(name, None)
+        key = RLGRAD_KEY.get(name, name)
+        schedule = cfg.algo[f"{key}_schedule"]
+        if value is None:
+            assert (cfg.algo[key], schedule) == (SB3_PPO_DEFAULTS[name][1], "constant")
+        else:
+            assert (cfg.algo[key], schedule) == (float(value.removeprefix("lin_")), "linear")
+    for name, value in kwargs.items():
+        assert cfg.algo[RLGRAD_KEY.get(name, name)] == value, name
+    for name, (key, value) in SB3_PPO_DEFAULTS.items():
+        if name not in zoo["kwargs"]:
+            assert cfg.algo[key] == value, key
+    assert cfg.algo.optimizer == "adam"
+
+
+@pytest.mark.parametrize("algo", sorted(compare.SETUPS))
+def test_each_setups_budgets_are_the_configs_and_the_zoos(algo):
+    setup = compare.SETUPS[algo]
+    assert compose_config(*setup.overrides).total_steps == setup.rlgrad_budget
+    assert sb3_side.ZOO[algo]["CartPole-v1"]["n_timesteps"] == setup.sb3_budget
+    assert {env_id for _, env_id, _ in setup.sps_envs.values()} <= set(sb3_side.ZOO[algo])
+
+
+def test_the_zoo_schedules_run_from_the_value_down_to_zero():
+    kwargs = sb3_side.zoo_kwargs("ppo", "CartPole-v1")
+    assert kwargs["learning_rate"](1.0) == pytest.approx(1e-3) and kwargs["learning_rate"](0.0) == 0.0
+    assert kwargs["clip_range"](0.5) == pytest.approx(0.1)
+    assert sb3_side.zoo_kwargs("ppo", "LunarLander-v3")["n_steps"] == 1024  # the rest as the table has it
+
+
+def test_the_sb3_interpreter_is_bench_venvs_where_it_exists(tmp_path):
+    assert compare.default_sb3_python(tmp_path / "missing") == sys.executable
+    python = tmp_path / "python"
+    python.touch()
+    assert compare.default_sb3_python(python) == str(python)
+
+
+@pytest.mark.parametrize("module", [compare, sb3_side], ids=["compare", "sb3_side"])
+def test_doctests(module):
+    assert doctest.testmod(module).failed == 0
+
+
+@pytest.mark.skipif(importlib.util.find_spec("stable_baselines3") is not None, reason="SB3 is installed here")
+def test_the_sb3_side_says_how_to_get_sb3_where_it_is_missing(tmp_path):
+    result = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "sb3_side.py"), "versions", "--algo", "ppo",
+                             "--out", str(tmp_path / "v.json")], capture_output=True, text=True, timeout=60)
+    assert result.returncode != 0 and "make bench-venv" in result.stderr
+    assert not (tmp_path / "v.json").exists()

@@ -92,7 +92,9 @@ SETUPS = {
     # configs/tuned/ppo_cartpole.yaml and ppo_lunarlander.yaml: the zoo's ppo.yml, 100k and 1M steps.
     "ppo": Setup(("algo=ppo",), 100_000, 100_000, {
         "cartpole": ([], "CartPole-v1", 100_000),
-        "lunarlander": (["env=lunarlander"], "LunarLander-v3", 98_304),  # 6 rollouts of 16 x 1024
+        # 6 rollouts of 16 x 1024 on both sides: rlgrad counts only real transitions (a rollout holds
+        # fewer than its 16,384 rows), so 98,304 would take it a 7th.
+        "lunarlander": (["env=lunarlander"], "LunarLander-v3", 96_000),
     }, "rlgrad PPO (its presets)", "SB3 PPO (rl-zoo settings)", "compare_ppo", (
         "Settings: both sides run the zoo's ppo.yml (CartPole-v1: 8 envs x 32 steps, one 256-row minibatch, "
         "20 epochs, gamma 0.98, GAE 0.8, lr lin_0.001, clip_range lin_0.2; LunarLander: 16 envs x 1024 steps, "
@@ -324,6 +326,25 @@ def merge_previous(result: dict, old: dict, env_order: list[str]) -> list[str]:
     return kept
 
 
+def unequal_work(results: dict, tolerance: float = 0.05) -> list[str]:
+    """The envs whose two sides trained env step counts more than ``tolerance`` apart (each trains
+    whole rollouts until it has counted the steps asked for), as ``env_id rlgrad N, SB3 M``.
+
+    >>> unequal_work({"x": {"env_id": "X-v0", "env_steps": {"rlgrad": [48627], "sb3": [32768]}},
+    ...               "y": {"env_id": "Y-v0", "env_steps": {"rlgrad": [50207], "sb3": [50176]}}})
+    ['X-v0 rlgrad 48,627, SB3 32,768']
+    """
+    out = []
+    for res in results.values():
+        trained = res.get("env_steps")
+        if not trained:
+            continue
+        a, b = statistics.median(trained["rlgrad"]), statistics.median(trained["sb3"])
+        if abs(a - b) > tolerance * max(a, b):
+            out.append(f"{res['env_id']} rlgrad {a:,.0f}, SB3 {b:,.0f}")
+    return out
+
+
 def markdown(rows: list[list[str]], setup: Setup = SETUPS["a2c"]) -> str:
     header = ["measure", setup.rlgrad_label, setup.sb3_label, "rlgrad / SB3", "rlgrad is"]
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
@@ -348,7 +369,7 @@ def main() -> None:
                              "PPO cartpole,lunarlander)")
     parser.add_argument("--sps-steps", type=int, default=None,
                         help="steps/s: training steps of every env (default: A2C CartPole 200k, Acrobot and "
-                             "LunarLander 100k; PPO CartPole 100k, LunarLander 98,304: 6 rollouts)")
+                             "LunarLander 100k; PPO CartPole 100k, LunarLander 96k: 6 rollouts)")
     parser.add_argument("--sb3-python", default=None,
                         help="the interpreter that runs the SB3 side (default: .venv-bench/bin/python where it "
                              "exists, else this one)")
@@ -420,6 +441,11 @@ def main() -> None:
         repeats = "/".join(str(n) for n in sorted({len(r["rlgrad"]) for r in result["steps_per_second"].values()}))
         notes.append(f"Steps/s: median of {repeats} run(s) per side, no evaluation; rlgrad's train_sps, "
                      "SB3's env steps / seconds of model.learn().")
+        unequal = unequal_work(result["steps_per_second"])
+        if unequal:
+            notes.append("Steps/s with unequal work: each side trains whole rollouts until it has counted the steps "
+                         "asked for, and rlgrad counts only real transitions, so it may take one rollout more; "
+                         "env steps trained (median): " + "; ".join(unequal) + ".")
     notes += setup.notes
     table = markdown(rows, setup)
     print()

@@ -129,6 +129,19 @@ def default_sb3_python(venv_python: Path = SB3_VENV_PYTHON) -> str:
     return str(venv_python) if venv_python.exists() else sys.executable
 
 
+def shown(python: str, root: Path = ROOT) -> str:
+    """An interpreter's path as the results show it: relative to the repository where it lies
+    inside, else its last three parts (no machine's own folders in the results).
+
+    >>> shown("/repo/.venv-bench/bin/python", Path("/repo")), shown("/opt/envs/sb3/bin/python", Path("/repo"))
+    ('.venv-bench/bin/python', '.../sb3/bin/python')
+    """
+    path = Path(python).absolute()
+    if path.is_relative_to(root):
+        return str(path.relative_to(root))
+    return ".../" + "/".join(path.parts[-3:])
+
+
 def versions_note(rlgrad_side: dict, sb3_side: dict) -> str:
     """One sentence on both sides' package versions; the SB3 side's own where they differ.
 
@@ -399,11 +412,11 @@ def main() -> None:
         vers = versions()
         load_before = load()
         print(f"machine: {machine['cpus']} CPUs, {machine['platform']}, Python {machine['python']}")
-        print(f"versions: {versions_note(vers, sb3_vers)}; SB3 side: {sb3_python}")
+        print(f"versions: {versions_note(vers, sb3_vers)}; SB3 side: {shown(sb3_python)}")
         print(f"load average before: {' '.join(map(str, load_before))}", flush=True)
         result: dict = {"date": datetime.now(timezone.utc).isoformat(timespec="seconds"), "machine": machine,
                         "versions": vers | {"stable-baselines3": sb3_vers["stable-baselines3"]},
-                        "sb3_side": sb3_vers, "settings": vars(args) | {"out_dir": None, "sb3_python": sb3_python}}
+                        "sb3_side": sb3_vers, "settings": vars(args) | {"out_dir": None, "sb3_python": shown(sb3_python)}}
         if not args.no_warmup:  # the first process after a while reads its imports from disk: pay it untimed
             runner.rlgrad("warmup-rlgrad", ["total_steps=80", *NO_EVAL])
             runner.sb3("warmup-sb3", "sps", ["--steps", "80"])

@@ -86,7 +86,7 @@ def zoo_kwargs(algo: str, env_id: str) -> dict:
 
 
 def versions() -> dict:
-    out = {"python": platform.python_version(), "executable": sys.executable}
+    out = {"python": platform.python_version()}
     for name in ("stable-baselines3", "torch", "gymnasium", "numpy"):
         try:
             out[name] = importlib.metadata.version(name)

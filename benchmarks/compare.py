@@ -99,10 +99,9 @@ SETUPS = {
         "Settings: both sides run the zoo's ppo.yml (CartPole-v1: 8 envs x 32 steps, one 256-row minibatch, "
         "20 epochs, gamma 0.98, GAE 0.8, lr lin_0.001, clip_range lin_0.2; LunarLander: 16 envs x 1024 steps, "
         "minibatches of 64, 4 epochs, gamma 0.999, GAE 0.98, entropy 0.01), and SB3's PPO defaults elsewhere "
-        "(Adam eps 1e-5, vf_coef 0.5, max_grad_norm 0.5, advantages normalized per minibatch).",
-        "Where the two PPOs still differ: the network (rlgrad's actor_critic shares a 64-64 tanh trunk between "
-        "actor and critic, the critic with a 64-unit layer of its own; SB3's MlpPolicy has separate 64-64 actor and "
-        "critic networks); gymnasium's next-step autoreset leaves rlgrad a row after each episode end that is no "
+        "(Adam eps 1e-5, vf_coef 0.5, max_grad_norm 0.5, advantages normalized per minibatch), and the same "
+        "network: algo=ppo takes SB3's MlpPolicy shape, separate 64-64 tanh actor and critic networks.",
+        "Where the two PPOs still differ: gymnasium's next-step autoreset leaves rlgrad a row after each episode end that is no "
         "transition (masked out of the losses and not counted as an env step), so its rollouts and minibatches "
         "hold slightly fewer transitions than SB3's, whose DummyVecEnv resets within the step; rlgrad sets lr and "
         "clip_range from the env steps before each rollout, SB3 from those after it (one rollout further down the "

@@ -5,7 +5,7 @@ memory and starts ``parallel.workers`` workers. Each worker runs the one
 :class:`~rlgrad.learner.Learner` update on its own envs, with an optimizer whose state tensors
 are the shared ones, so its steps change the shared weights in place. Shared counters hold the
 global step and episode counts: a worker starts an update only while the run's
-:class:`~rlgrad.trainer.Budget` is not spent, collects at most the episodes left when it starts,
+:class:`~rlgrad.loop.Budget` is not spent, collects at most the episodes left when it starts,
 and adds its own after it (so workers updating at the same time may together pass
 ``total_episodes``). Every ``STATS_EVERY`` seconds a worker pipes its
 :class:`~rlgrad.stats.UpdateStats` to the launcher.
@@ -42,9 +42,10 @@ from rlgrad.config.schema import TrainConfig
 from rlgrad.envs import env_spaces
 from rlgrad.errors import STOP_SIGNALS, ConfigError, RunInterrupted, WorkerFailed
 from rlgrad.learner import Learner
+from rlgrad.loop import Budget
 from rlgrad.parallel.workers import FAILURE_GRACE, READY, WorkerGroup, WorkerLink, other_threads, start_method
 from rlgrad.stats import UpdateStats
-from rlgrad.trainer import Budget, Trainer
+from rlgrad.trainer import Trainer
 
 log = logging.getLogger("rlgrad")
 

@@ -127,6 +127,8 @@ def test_envpool_steps_like_gymnasium(case):
 class FixedActions:
     """A policy that plays a given action sequence."""
 
+    sde_sample_freq = -1  # no gSDE
+
     def __init__(self, actions: np.ndarray):
         self.actions, self.t = torch.as_tensor(actions), 0
 

@@ -2,7 +2,8 @@
 
 Each evaluation reseeds its envs (``seed``: training passes ``build.eval_seed(run seed, index)``),
 so the result depends only on the policy and that seed, which also makes resumed runs evaluate
-identically.
+identically. A recurrent policy's state is the evaluation's own (:class:`EpisodeMemory`): initial at
+every episode's first step, never training's.
 """
 
 from __future__ import annotations
@@ -39,6 +40,30 @@ class EvalResult:
         return float(np.mean(self.lengths))
 
 
+class EpisodeMemory:
+    """A recurrent policy's state over envs that play episodes, for evaluation and videos: the
+    state is initial at each episode's first step (after ``reset``, and after the autoreset row
+    that follows an episode's end); a feed-forward policy acts without one."""
+
+    def __init__(self, policy, num_envs: int):
+        self.policy = policy
+        self.state = policy.initial_state(num_envs) if policy.recurrent else None
+        self.start = np.ones(num_envs, dtype=bool)  # the next observation is an episode's first
+        self.pending = np.zeros(num_envs, dtype=bool)  # the next step is an autoreset row
+
+    def act(self, obs: torch.Tensor, deterministic: bool, generator=None, exploration=None) -> torch.Tensor:
+        if self.state is None:
+            return self.policy.act(obs, deterministic, generator, exploration)
+        starts = torch.from_numpy(self.start).to(obs.device)
+        actions, self.state = self.policy.act_with_state(obs, self.state, starts, deterministic, generator,
+                                                         exploration)
+        return actions
+
+    def stepped(self, done: np.ndarray) -> None:
+        """After a step with these terminated | truncated flags."""
+        self.start, self.pending = self.pending.copy(), np.asarray(done, dtype=bool) & ~self.pending
+
+
 class Evaluator:
     def __init__(self, env_cfg: EnvConfig, episodes: int, device: torch.device):
         self.episodes = episodes
@@ -59,13 +84,15 @@ class Evaluator:
             active = np.ones(self.num_envs, dtype=bool)
             ep_return = np.zeros(self.num_envs)
             ep_length = np.zeros(self.num_envs, dtype=np.int64)
+            memory = EpisodeMemory(policy, self.num_envs)
             with torch.inference_mode():
                 # gSDE's noise weights, held for the episode as in training (sampled evaluation only).
                 exploration = None if deterministic else policy.exploration_noise(self.num_envs, generator)
                 while active.any():
-                    actions = policy.act(torch.as_tensor(obs, dtype=torch.float32, device=self.device), deterministic,
+                    actions = memory.act(torch.as_tensor(obs, dtype=torch.float32, device=self.device), deterministic,
                                          generator, exploration)
                     obs, reward, terminated, truncated, _ = self.envs.step(self.env_actions(actions))
+                    memory.stepped(terminated | truncated)
                     ep_return += reward * active
                     ep_length += active
                     active &= ~(terminated | truncated)

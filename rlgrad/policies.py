@@ -7,6 +7,10 @@ One class covers the three shapes the configs name:
   critic's gradient at the trunk (the book's dotted line).
 - ``model=actor_critic model.shared=false``: separate actor and critic networks.
 
+``model.recurrent=lstm|gru`` puts a recurrent layer (:mod:`rlgrad.recurrent`) before the trunk; its
+per-env state goes in and out of :meth:`PolicyNetwork.act_with_state`, and an update replays a
+rollout's sequences with :meth:`PolicyNetwork.evaluate_sequences`.
+
 The interface follows Stable-Baselines3: ``forward(obs) -> (distribution, value)``,
 ``act(obs, deterministic)`` and ``predict_values(obs)``.
 """
@@ -24,6 +28,7 @@ from torch.nn import functional as F
 from rlgrad.config.schema import ModelConfig
 from rlgrad.distributions import CategoricalHead, StateDependentGaussianHead, check_observation_space, make_action_head
 from rlgrad.normalization import RunningNorm
+from rlgrad.recurrent import RecurrentCell, reset_where
 
 # Each of the schema's model.activation choices (rlgrad.config.schema.ACTIVATIONS), as a module.
 ACTIVATIONS = {
@@ -71,21 +76,40 @@ class PolicyNetwork(nn.Module):
         self.detach_critic = cfg.detach_critic
         self.squash_value = cfg.critic_activation == "tanh"
 
-        self.trunk = mlp(obs_dim, list(cfg.hidden), cfg.activation)
-        features = cfg.hidden[-1]
+        self.recurrent = cfg.recurrent != "none"
+        self.memory: RecurrentCell | None = None  # the actor's recurrent layer (the critic's too when shared)
+        self.critic_memory: RecurrentCell | None = None  # the critic's own (model.shared=false)
+        trunk_in = obs_dim
+        if self.recurrent:
+            self.memory = RecurrentCell(cfg.recurrent, obs_dim, cfg.recurrent_hidden)
+            if self.has_critic and not self.shared:
+                self.critic_memory = RecurrentCell(cfg.recurrent, obs_dim, cfg.recurrent_hidden)
+            trunk_in = cfg.recurrent_hidden
+        self.trunk = mlp(trunk_in, list(cfg.hidden), cfg.activation)
+        features = cfg.hidden[-1] if cfg.hidden else trunk_in  # hidden=[] (recurrent only): the cell's output
         self.actor = make_action_head(action_space, features, cfg.log_std_init, sde=cfg.sde)
         self.critic_trunk: nn.Sequential | None = None
         if self.has_critic:
             if not self.shared:  # the critic's own copy of the trunk's shape
-                self.critic_trunk = mlp(obs_dim, list(cfg.hidden), cfg.activation)
+                self.critic_trunk = mlp(trunk_in, list(cfg.hidden), cfg.activation)
             critic_layers = mlp(features, list(cfg.critic_hidden), cfg.activation)
             last = cfg.critic_hidden[-1] if cfg.critic_hidden else features
             self.critic = nn.Sequential(*critic_layers, nn.Linear(last, 1))
         if cfg.init == "orthogonal":
             self._orthogonal_init()
 
+    @property
+    def state_size(self) -> int:
+        """The width of one env's recurrent state (0: a feed-forward policy)."""
+        return sum(m.state_size for m in (self.memory, self.critic_memory) if m is not None)
+
+    def initial_state(self, batch: int) -> Tensor:
+        """The state of ``batch`` envs at an episode's first step: zeros ``[batch, state_size]``."""
+        return torch.zeros((batch, self.state_size), device=next(self.parameters()).device)
+
     def _orthogonal_init(self) -> None:
         # CleanRL / SB3 defaults: sqrt(2) in the trunk, a near-uniform initial policy, unit critic.
+        # (Only nn.Linear layers: a recurrent cell keeps torch's initialization, as in SB3.)
         for module in self.modules():
             if isinstance(module, nn.Linear):
                 nn.init.orthogonal_(module.weight, gain=math.sqrt(2))
@@ -99,9 +123,11 @@ class PolicyNetwork(nn.Module):
     def _observe(self, obs: Tensor) -> Tensor:
         return obs if self.obs_norm is None else self.obs_norm.normalize(obs)
 
-    def _value(self, obs: Tensor, actor_features: Tensor | None) -> Tensor:
+    def _value(self, critic_input: Tensor, actor_features: Tensor | None) -> Tensor:
+        """V from the critic's input (the observation, or its own recurrent layer's output) or
+        the actor's features when the trunk is shared."""
         if self.critic_trunk is not None:
-            features = run_mlp(self.critic_trunk, obs)
+            features = run_mlp(self.critic_trunk, critic_input)
         else:
             assert actor_features is not None  # given whenever the critic shares the trunk
             features = actor_features.detach() if self.detach_critic else actor_features
@@ -110,7 +136,9 @@ class PolicyNetwork(nn.Module):
 
     def forward(self, obs: Tensor):
         """``(distribution, value)``; value is None for a policy-only network. ``obs`` are raw:
-        the policy normalizes them itself when ``model.normalize_obs``."""
+        the policy normalizes them itself when ``model.normalize_obs``. Feed-forward policies only
+        (a recurrent one needs its state: :meth:`act_with_state`, :meth:`evaluate_sequences`)."""
+        self._feed_forward_only("forward")
         obs = self._observe(obs)
         features = run_mlp(self.trunk, obs)
         dist = self.actor.forward(features)
@@ -120,14 +148,65 @@ class PolicyNetwork(nn.Module):
     def evaluate_rollout(self, obs: Tensor, acting_rows: int):
         """One forward for an update: ``(distribution of obs[:acting_rows], values of every obs)``,
         the last rows being the observations an actor-critic bootstraps from."""
+        self._feed_forward_only("evaluate_rollout")
         obs = self._observe(obs)
         features = run_mlp(self.trunk, obs)
         return self.actor.forward(features[:acting_rows]), self._value(obs, features)
+
+    def _feed_forward_only(self, method: str) -> None:
+        if self.recurrent:
+            raise RuntimeError(f"{method} is for feed-forward policies: a recurrent one (model.recurrent) needs its "
+                               "state, see act_with_state and evaluate_sequences")
+
+    # ---- recurrent policies (model.recurrent) ----------------------------------------------------
+    def _split(self, state: Tensor) -> tuple[Tensor, Tensor]:
+        """A state row's actor part and critic part (empty without a critic layer of its own)."""
+        assert self.memory is not None  # a recurrent policy
+        return state[..., :self.memory.state_size], state[..., self.memory.state_size:]
+
+    def act_with_state(self, obs: Tensor, state: Tensor, starts: Tensor, deterministic: bool = False,
+                       generator: torch.Generator | None = None,
+                       exploration: Tensor | None = None) -> tuple[Tensor, Tensor]:
+        """A recurrent policy's :meth:`act`: ``(action, new state)`` from raw ``obs`` ``[B, obs_dim]``
+        and each env's ``state`` ``[B, state_size]``; the rows where ``starts`` (bool ``[B]``) is
+        true begin an episode and read the initial state instead. The critic's own layer steps
+        too: its state must be known where the next rollout starts."""
+        assert self.memory is not None  # a recurrent policy
+        obs = self._observe(obs)
+        actor_state, critic_state = self._split(reset_where(state, starts))
+        actor_state = self.memory.step(obs, actor_state)
+        if self.critic_memory is not None:
+            critic_state = self.critic_memory.step(obs, critic_state)
+        dist = self.actor.forward(run_mlp(self.trunk, self.memory.output(actor_state)))
+        action = dist.mode() if deterministic else (
+            dist.sample(generator) if exploration is None else dist.perturb(exploration))
+        return action, torch.cat([actor_state, critic_state], dim=-1)
+
+    def evaluate_sequences(self, obs: Tensor, starts: Tensor, state: Tensor, acting_steps: int):
+        """A recurrent policy's :meth:`evaluate_rollout`: ``obs`` ``[L, B, obs_dim]`` replayed from
+        ``state`` ``[B, state_size]`` (the state before ``obs[0]``), reset where ``starts`` ``[L, B]``
+        begins an episode; gradients flow through the whole sequence (truncated backpropagation
+        through the rollout; none into ``state``). Returns the distribution of the first
+        ``acting_steps x B`` rows and the values of all ``L x B`` rows (row ``t * B + b``), or None."""
+        assert self.memory is not None  # a recurrent policy
+        batch = obs.shape[1]
+        obs = self._observe(obs)
+        actor_state, critic_state = self._split(state.detach())
+        actor_out, _ = self.memory.replay(obs, starts, actor_state)
+        features = run_mlp(self.trunk, actor_out.flatten(0, 1))
+        dist = self.actor.forward(features[:acting_steps * batch])
+        if not self.has_critic:
+            return dist, None
+        critic_in = features
+        if self.critic_memory is not None:
+            critic_in = self.critic_memory.replay(obs, starts, critic_state)[0].flatten(0, 1)
+        return dist, self._value(critic_in, features)
 
     def act(self, obs: Tensor, deterministic: bool = False, generator: torch.Generator | None = None,
             exploration: Tensor | None = None) -> Tensor:
         """``generator``: where sampled actions draw from (default torch's global one, training's).
         ``exploration``: gSDE's held noise from ``exploration_noise`` (a row of obs per env)."""
+        self._feed_forward_only("act")
         dist = self.actor.forward(run_mlp(self.trunk, self._observe(obs)))
         if deterministic:
             return dist.mode()
@@ -143,6 +222,7 @@ class PolicyNetwork(nn.Module):
     def predict_values(self, obs: Tensor) -> Tensor:
         if not self.has_critic:
             raise RuntimeError("this policy has no critic (model.critic=false)")
+        self._feed_forward_only("predict_values")
         obs = self._observe(obs)
         return self._value(obs, run_mlp(self.trunk, obs) if self.critic_trunk is None else None)
 

@@ -11,6 +11,13 @@ with reward 0 and both flags false. So:
 
 Collection runs under ``torch.inference_mode`` with one batched forward per vector step; the
 gradient pass re-evaluates the stored observations in one batch at update time.
+
+A recurrent policy's state (``model.recurrent``) is carried here, one row per env, across rollouts:
+``starts[t]`` marks the rows whose observation is an episode's first (after ``envs.reset`` and
+after each autoreset row, whose observation is the reset one), where the policy reads the initial
+state. The autoreset row itself still reads the ended episode's state: its only use is V of that
+episode's final observation, a truncation's bootstrap. Each rollout keeps the state it started
+with (``initial_state``), so the update replays every env's sequence from there.
 """
 
 from __future__ import annotations
@@ -45,6 +52,8 @@ class Rollout:
     valid: Tensor  # [T, N] bool, false on autoreset steps
     steps: int  # real env transitions in this rollout
     episodes: EpisodeStats
+    starts: Tensor | None = None  # [T + 1, N] bool: obs[t] is the first observation of an episode
+    initial_state: Tensor | None = None  # [N, state_size]: a recurrent policy's state before obs[0]
 
     def new_observations(self) -> Tensor:
         """The observations this rollout brought (obs[0] came with the previous one), as rows."""
@@ -81,6 +90,8 @@ class Collector:
         self.obs = self._to_tensor(obs)
         self.fresh = True  # envs were just reset: episode-mode collection need not reset again
         self.reset_pending = np.zeros(self.num_envs, dtype=bool)
+        self.episode_start = np.ones(self.num_envs, dtype=bool)  # self.obs is an episode's first
+        self.state = policy.initial_state(self.num_envs) if policy.recurrent else None  # the recurrent state
         self.episode_return = np.zeros(self.num_envs, dtype=np.float64)
         self.episode_length = np.zeros(self.num_envs, dtype=np.int64)
 
@@ -91,6 +102,8 @@ class Collector:
             "episode_return": torch.from_numpy(self.episode_return.copy()),
             "episode_length": torch.from_numpy(self.episode_length.copy()),
             "fresh": self.fresh,
+            "episode_start": torch.from_numpy(self.episode_start.copy()),
+            "state": None if self.state is None else self.state.cpu().clone(),
         }
 
     def load_state_dict(self, state: dict, env_restored: bool) -> None:
@@ -101,6 +114,10 @@ class Collector:
             self.episode_return = state["episode_return"].numpy().copy()
             self.episode_length = state["episode_length"].numpy().copy()
             self.fresh = state["fresh"]
+            if state.get("episode_start") is not None:  # (absent in checkpoints of feed-forward runs before it)
+                self.episode_start = state["episode_start"].numpy().copy()
+            if self.state is not None and state.get("state") is not None:  # the episodes in progress go on
+                self.state = state["state"].to(self.device)
         else:
             obs, _ = self.envs.reset()
             self.obs = self._to_tensor(obs)
@@ -108,6 +125,9 @@ class Collector:
             self.episode_return[:] = 0.0
             self.episode_length[:] = 0
             self.fresh = True
+            self.episode_start[:] = True
+            if self.state is not None:
+                self.state = self.policy.initial_state(self.num_envs)
 
     def _to_tensor(self, obs: np.ndarray) -> Tensor:
         # A copy: some vector envs reuse their observation buffer between steps.
@@ -133,6 +153,9 @@ class Collector:
         terminated = np.empty((T, N), dtype=bool)
         done = np.empty((T, N), dtype=bool)
         valid = np.empty((T, N), dtype=bool)
+        starts = np.empty((T + 1, N), dtype=bool)
+        starts[0] = self.episode_start
+        initial_state = None if self.state is None else self.state.clone()
         stats = EpisodeStats()
         obs[0] = self.obs
         with torch.inference_mode():
@@ -142,11 +165,19 @@ class Collector:
             for t in range(T):
                 if every > 0 and t > 0 and t % every == 0:
                     exploration = self.policy.exploration_noise(N)
-                actions[t] = self.policy.act(obs[t], exploration=exploration)
+                if self.state is not None:
+                    actions[t], self.state = self.policy.act_with_state(
+                        obs[t], self.state, torch.from_numpy(starts[t]).to(self.device), exploration=exploration)
+                else:
+                    actions[t] = self.policy.act(obs[t], exploration=exploration)
                 rewards[t], terminated[t], done[t] = self._env_step(actions[t], obs_out=obs[t + 1])
                 valid[t] = ~self.reset_pending
+                starts[t + 1] = ~valid[t]  # an autoreset row returns the new episode's first observation
                 self._track_episodes(rewards[t], done[t], valid[t], stats)
         self.obs = obs[T].clone()  # the next rollout must not write into this one's buffer
+        self.episode_start = starts[T].copy()
+        if self.state is not None:
+            self.state = self.state.clone()  # out of inference mode: a checkpoint may hold it
         return Rollout(
             obs=obs,
             actions=actions,
@@ -156,6 +187,8 @@ class Collector:
             valid=torch.from_numpy(valid).to(self.device),
             steps=int(valid.sum()),
             episodes=stats,
+            starts=torch.from_numpy(starts).to(self.device),
+            initial_state=initial_state,
         )
 
     def _track_episodes(self, reward: np.ndarray, done: np.ndarray, valid: np.ndarray, stats: EpisodeStats) -> None:
@@ -211,6 +244,7 @@ class Collector:
             batch.episodes.lengths.append(length)
             batch.steps += length
         # The envs are mid-episode now; episode-mode collection resets them before the next round.
+        self.episode_start[:] = False
         self.reset_pending[:] = False
         self.episode_return[:] = 0.0
         self.episode_length[:] = 0

@@ -115,10 +115,18 @@ class ActorCritic(OneGradientStep):
         elif self.return_carry is not None:
             self.return_carry.zero_()
 
+    def evaluate(self, batch: Rollout):
+        """One forward over obs[0..T]: the policy of the T x N acting rows and V of all (T + 1) x N
+        rows (V(obs[T]) bootstraps); a recurrent policy replays each env's sequence from the state
+        the rollout started with."""
+        T, N = batch.rewards.shape
+        if self.policy.recurrent:
+            return self.policy.evaluate_sequences(batch.obs, batch.starts, batch.initial_state, T)
+        return self.policy.evaluate_rollout(batch.obs.flatten(0, 1), T * N)
+
     def losses(self, batch: Rollout) -> dict[str, torch.Tensor]:
         T, N = batch.rewards.shape
-        # One forward over obs[0..T]: the policy of the T acting rows, V of all T + 1 (V(obs[T]) bootstraps).
-        dist, all_values = self.policy.evaluate_rollout(batch.obs.flatten(0, 1), T * N)
+        dist, all_values = self.evaluate(batch)
         all_values = all_values.view(T + 1, N)
         values = all_values[:T]
         log_probs = dist.log_prob(batch.actions.flatten(0, 1)).view(T, N)
@@ -136,9 +144,9 @@ class ActorCritic(OneGradientStep):
         )
 
 
-register(AlgorithmSpec("a2c", ActorCriticConfig, ActorCritic, critic=True,
+register(AlgorithmSpec("a2c", ActorCriticConfig, ActorCritic, critic=True, recurrent=True,
                        summary="advantage actor-critic: n_steps x num_envs rollouts, GAE, actor + critic loss"))
-register(AlgorithmSpec("nstep", ActorCriticConfig, ActorCritic, critic=True,
+register(AlgorithmSpec("nstep", ActorCriticConfig, ActorCritic, critic=True, recurrent=True,
                        summary="n-step actor-critic: A2C's update every n_steps, plain n-step returns (gae_lambda 1)"))
-register(AlgorithmSpec("da2c", DA2CConfig, ActorCritic, critic=True,
+register(AlgorithmSpec("da2c", DA2CConfig, ActorCritic, critic=True, recurrent=True,
                        summary="distributed A2C: A2C run by parallel.workers processes (parallel=sync by default)"))

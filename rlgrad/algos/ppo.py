@@ -12,6 +12,12 @@ computes the loss of its own rows of the minibatch, weighted by the minibatch's 
 valid rows, so the averaged gradient is the gradient of the whole minibatch: W sync workers take
 the steps one process takes on the concatenated rollout. Per-minibatch advantage normalization
 uses the global minibatch too (the ranks share their advantages once per update).
+
+With a recurrent policy (``model.recurrent``) a minibatch holds whole env columns: the permutation
+is over the ``W x N`` global env columns, a minibatch of ``batch_size`` rows is
+``batch_size / n_steps`` columns (so ``batch_size`` must be a multiple of ``n_steps``), and each
+column is replayed as one sequence from the state its env had at the rollout's start, never cut
+inside. Each rank replays its own columns of the minibatch.
 """
 
 from __future__ import annotations
@@ -70,11 +76,17 @@ class PPOConfig(ActorCriticConfig):
             need(self.clip_range_vf > 0, "algo.clip_range_vf", self.clip_range_vf, "> 0, or null for no value clipping")
         if self.target_kl is not None:
             need(self.target_kl > 0, "algo.target_kl", self.target_kl, "> 0, or null to run every epoch")
-        check_batch_size(self.batch_size, self.n_steps * config.env.num_envs * config.parallel.workers)
+        check_batch_size(self.batch_size, self.n_steps * config.env.num_envs * config.parallel.workers,
+                         self.n_steps if config.model.recurrent != "none" else None)
 
 
-def check_batch_size(batch_size: int, rollout: int) -> None:
-    """``batch_size`` cuts the global rollout of ``rollout`` rows into whole minibatches."""
+def check_batch_size(batch_size: int, rollout: int, sequence: int | None = None) -> None:
+    """``batch_size`` cuts the global rollout of ``rollout`` rows into whole minibatches; of whole
+    sequences of ``sequence`` rows (n_steps) for a recurrent policy."""
+    if sequence is not None and batch_size % sequence:
+        example = f" (for example algo.batch_size={max(sequence, rollout // 8 // sequence * sequence)})"
+        raise ConfigError(f"algo.batch_size={batch_size} is invalid with model.recurrent: a minibatch holds whole env "
+                          f"sequences of algo.n_steps={sequence} rows, so it must be a multiple of {sequence}{example}")
     if batch_size < 1 or batch_size > rollout or rollout % batch_size:
         divisors = [d for d in (32, 64, 128, 256, 512, 1024) if rollout % d == 0 and d <= rollout]
         example = f" (for example algo.batch_size={divisors[0]})" if divisors else ""
@@ -94,6 +106,16 @@ def global_rows(num_steps: int, world_envs: int, rank: int, num_envs: int) -> Te
     return t * world_envs + rank * num_envs + n
 
 
+def column_rows(columns: Tensor, num_steps: int, world_envs: int) -> Tensor:
+    """The global rows of whole env columns (a recurrent minibatch), time-major: step ``t`` of
+    every column, then step ``t + 1``.
+
+    >>> column_rows(torch.tensor([3, 0]), 2, 4).tolist()
+    [3, 0, 7, 4]
+    """
+    return (torch.arange(num_steps).unsqueeze(1) * world_envs + columns.unsqueeze(0)).flatten()
+
+
 @dataclass
 class Minibatch:
     obs: Tensor  # this rank's rows of the minibatch
@@ -103,6 +125,10 @@ class Minibatch:
     advantages: Tensor  # normalized over the global minibatch when algo.normalize_advantages
     targets: Tensor
     weights: Tensor  # valid / (global valid rows of the minibatch) x world size: the world's mean
+    # A recurrent policy's minibatch: obs are [n_steps, columns, obs_dim] (the other fields their
+    # rows, time-major), replayed from each column's state at the rollout's start.
+    starts: Tensor | None = None  # [n_steps, columns] bool: the rows that begin an episode
+    state: Tensor | None = None  # [columns, state_size]
 
 
 class PPO(ActorCritic):
@@ -136,11 +162,12 @@ class PPO(ActorCritic):
         size, rank = (1, 0) if world is None else (world.size, world.rank)
         T, N = batch.rewards.shape
         rows = T * N * size
-        check_batch_size(cfg.batch_size, rows)  # torchrun's world size may differ from parallel.workers
+        # torchrun's world size may differ from parallel.workers
+        check_batch_size(cfg.batch_size, rows, T if self.policy.recurrent else None)
         self._reset_counts()
         self.clip = self.clip_at(at_step)
         with torch.no_grad():  # the policy that collected the rollout: old log-probs, values, GAE
-            dist, all_values = self.policy.evaluate_rollout(batch.obs.flatten(0, 1), T * N)
+            dist, all_values = self.evaluate(batch)
             all_values = all_values.view(T + 1, N)
             old_log_probs = dist.log_prob(batch.actions.flatten(0, 1))
             advantages, targets = returns.gae(self.learning_rewards(batch), all_values[:T], all_values[1:],
@@ -159,11 +186,10 @@ class PPO(ActorCritic):
         flat = {"obs": batch.obs[:T].flatten(0, 1), "actions": batch.actions.flatten(0, 1),
                 "old_log_probs": old_log_probs, "old_values": all_values[:T].flatten(),
                 "advantages": advantages.flatten(), "targets": targets.flatten(), "valid": batch.valid.flatten()}
+        recurrent = self.policy.recurrent
         for _ in range(cfg.n_epochs):
             self.epochs += 1
-            order = torch.randperm(rows, generator=self.generator)
-            for start in range(0, rows, cfg.batch_size):
-                chosen = order[start:start + cfg.batch_size]
+            for chosen, columns in self._cuts(T, N * size, recurrent):
                 local = owner[chosen]
                 local = local[local >= 0]
                 valid = flat["valid"][local]
@@ -172,12 +198,34 @@ class PPO(ActorCritic):
                 if cfg.normalize_advantages:  # over the global minibatch's valid rows
                     mean, std = returns.masked_moments(all_advantages[chosen], all_valid[chosen])
                     adv = (adv - mean) / (std + 1e-8)
-                yield Minibatch(flat["obs"][local], flat["actions"][local], flat["old_log_probs"][local],
+                obs, starts, state = flat["obs"][local], None, None
+                if columns is not None:  # this rank's columns of the minibatch, as whole sequences
+                    own = columns[(columns >= rank * N) & (columns < (rank + 1) * N)] - rank * N
+                    obs, starts, state = batch.obs[:T, own], batch.starts[:T, own], batch.initial_state[own]
+                yield Minibatch(obs, flat["actions"][local], flat["old_log_probs"][local],
                                 flat["old_values"][local], adv, flat["targets"][local],
-                                valid.to(advantages.dtype) * (size / count))
+                                valid.to(advantages.dtype) * (size / count), starts, state)
+
+    def _cuts(self, T: int, world_envs: int, recurrent: bool) -> Iterator[tuple[Tensor, Tensor | None]]:
+        """One epoch's minibatches as (global rows, global env columns or None): shuffled rows, or
+        for a recurrent policy shuffled whole columns (``batch_size / n_steps`` per minibatch)."""
+        size = self.cfg.batch_size
+        if not recurrent:
+            order = torch.randperm(T * world_envs, generator=self.generator)
+            for start in range(0, T * world_envs, size):
+                yield order[start:start + size], None
+            return
+        per = size // T
+        order = torch.randperm(world_envs, generator=self.generator)
+        for start in range(0, world_envs, per):
+            columns = order[start:start + per]
+            yield column_rows(columns, T, world_envs), columns
 
     def losses(self, batch: Minibatch) -> dict[str, Tensor]:  # type: ignore[override]  # a minibatch
-        dist, values = self.policy(batch.obs)
+        if batch.state is not None:
+            dist, values = self.policy.evaluate_sequences(batch.obs, batch.starts, batch.state, batch.obs.shape[0])
+        else:
+            dist, values = self.policy(batch.obs)
         return losses.ppo_loss(dist.log_prob(batch.actions), batch.old_log_probs, dist.entropy(), values,
                                batch.old_values, batch.targets, batch.advantages, batch.weights, self.clip,
                                self.cfg.clip_range_vf, self.cfg.value_coef, self.cfg.entropy_coef)
@@ -195,7 +243,7 @@ class PPO(ActorCritic):
 
 
 register(AlgorithmSpec(
-    "ppo", PPOConfig, PPO, critic=True, layouts=("none", "sync"),
+    "ppo", PPOConfig, PPO, critic=True, layouts=("none", "sync"), recurrent=True,
     summary="proximal policy optimization: n_epochs of clipped minibatch steps per rollout (SB3's keys)",
     async_refusal="PPO's clipped ratio compares the policy with the one that collected the rollout, and Hogwild "
                   "workers change the shared weights meanwhile: use parallel=sync (averaged gradients)"))

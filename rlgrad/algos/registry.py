@@ -24,6 +24,7 @@ class AlgorithmSpec:
     critic: bool  # True: needs a value head (model=actor_critic); False: trains a policy-only network
     layouts: tuple[str, ...] = ("none", "sync", "async")  # the parallel.mode values it supports
     async_refusal: str = ""  # why parallel=async is refused, when it is
+    recurrent: bool = False  # True: replays its n-step rollouts as sequences, so takes model.recurrent
 
 
 ALGORITHMS: dict[str, AlgorithmSpec] = {}

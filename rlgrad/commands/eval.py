@@ -29,7 +29,7 @@ from rlgrad.commands import CommandSpec, Key, parse_key_values
 from rlgrad.envs import make_env
 from rlgrad.envs.actions import EnvActions
 from rlgrad.errors import UserError
-from rlgrad.evaluation import Evaluator
+from rlgrad.evaluation import EpisodeMemory, Evaluator
 
 SPEC = CommandSpec(
     name="eval", usage="RUN_DIR [key=value ...]",
@@ -153,10 +153,11 @@ def record_video(trained, deterministic: bool, seed: int, stamp: str) -> Path:
         with writer:  # not `as`: imageio's stub types __enter__'s result as a base class without append_data
             writer.append_data(_even(cast(np.ndarray, frame)))  # render_mode="rgb_array": one array
             done = False
+            memory = EpisodeMemory(policy, 1)  # a recurrent policy's state: initial at the episode's start
             with torch.inference_mode():
                 exploration = None if deterministic else policy.exploration_noise(1)  # gSDE: held for the episode
                 while not done:
-                    action = to_env(policy.act(torch.as_tensor(obs, dtype=torch.float32, device=device).unsqueeze(0),
+                    action = to_env(memory.act(torch.as_tensor(obs, dtype=torch.float32, device=device).unsqueeze(0),
                                                deterministic, exploration=exploration))[0]
                     obs, reward, terminated, truncated, _ = env.step(int(action) if to_env.discrete else action)
                     episode_return += float(reward)

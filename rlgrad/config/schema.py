@@ -59,6 +59,7 @@ class EnvConfig:
 
 
 ACTIVATIONS = ("tanh", "relu", "leaky_relu", "elu", "gelu")  # rlgrad.policies maps each to its module
+RECURRENT = ("none", "lstm", "gru")  # model.recurrent (rlgrad.recurrent.KINDS, and none)
 
 
 @dataclass
@@ -82,10 +83,21 @@ class ModelConfig:
     normalize_obs: bool = key(False, "standardize observations with running statistics kept inside the policy "
                               "(saved with the weights, frozen in evaluation, folded into exports)")
     obs_clip: float = key(10.0, "normalized observations are clipped to +-obs_clip")
+    recurrent: str = key("none", "none | lstm | gru: a recurrent layer between the observation and the trunk, its "
+                         "state carried per env through the rollout and reset at every episode start "
+                         "(docs/recurrent.md; algo=a2c, nstep, da2c and ppo)", choices=RECURRENT)
+    recurrent_hidden: int = key(64, "units of the model.recurrent layer (the critic has its own with "
+                                "model.shared=false)")
 
     def check(self) -> None:
-        need(len(self.hidden) >= 1 and all(h >= 1 for h in self.hidden), "model.hidden", self.hidden,
-             "a non-empty list of positive widths, for example model.hidden=[64,64]")
+        if self.recurrent == "none":
+            need(len(self.hidden) >= 1 and all(h >= 1 for h in self.hidden), "model.hidden", self.hidden,
+                 "a non-empty list of positive widths, for example model.hidden=[64,64]")
+        else:  # the heads may read the recurrent layer's output directly (the zoo's net_arch [])
+            need(all(h >= 1 for h in self.hidden), "model.hidden", self.hidden,
+                 "a list of positive widths ([] with model.recurrent: the heads read the recurrent layer)")
+        need(self.recurrent_hidden >= 1, "model.recurrent_hidden", self.recurrent_hidden,
+             ">= 1 (for example model.recurrent_hidden=64)")
         need(all(h >= 1 for h in self.critic_hidden), "model.critic_hidden", self.critic_hidden,
              "a list of positive widths")
         need(self.obs_clip > 0, "model.obs_clip", self.obs_clip, "> 0")

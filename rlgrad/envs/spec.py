@@ -87,13 +87,16 @@ def env_slug(env_id: str) -> str:
 
 
 def env_wrappers(env: EnvConfig) -> list[tuple[type, dict]]:
-    """``env.wrappers`` as (gymnasium wrapper class, kwargs), checked: an unknown name or a
+    """``env.wrappers`` as (wrapper class, kwargs), checked: rlgrad's own wrappers
+    (:mod:`rlgrad.envs.wrappers`, ``MaskVelocity``) first, then gymnasium's; an unknown name or a
     malformed entry is a one-line ConfigError with the closest names."""
     if not env.wrappers:
         return []
     import gymnasium.wrappers
 
-    known = [name for name in gymnasium.wrappers.__all__ if name[0].isupper()]
+    from rlgrad.envs.wrappers import WRAPPERS
+
+    known = [*WRAPPERS, *(name for name in gymnasium.wrappers.__all__ if name[0].isupper() and name not in WRAPPERS)]
     out = []
     kwargs: dict[str, Any]
     for entry in env.wrappers:
@@ -107,7 +110,8 @@ def env_wrappers(env: EnvConfig) -> list[tuple[type, dict]]:
                               "or {Name: {kwarg: value}}, for example 'env.wrappers=[{ClipReward:{max_reward:1}}]'")
         if name not in known:
             close = difflib.get_close_matches(str(name), known, n=3, cutoff=0.5)
-            hint = f"did you mean {', '.join(close)}?" if close else f"choose from gymnasium.wrappers: {', '.join(known)}"
+            hint = (f"did you mean {', '.join(close)}?" if close
+                    else f"choose from rlgrad's and gymnasium.wrappers: {', '.join(known)}")
             raise ConfigError(f"unknown env.wrappers entry '{name}': {hint}")
-        out.append((getattr(gymnasium.wrappers, name), kwargs))
+        out.append((WRAPPERS[name] if name in WRAPPERS else getattr(gymnasium.wrappers, name), kwargs))
     return out

@@ -52,7 +52,7 @@ WRAPPER_STATE = {"TimeLimit": ("_elapsed_steps",), "TimeAwareObservation": ("tim
 STATELESS_WRAPPERS = {"OrderEnforcing", "PassiveEnvChecker", "FlattenObservation", "ClipReward", "ClipAction",
                       "RescaleAction", "TransformObservation", "TransformReward", "TransformAction",
                       "DtypeObservation", "ReshapeObservation", "RescaleObservation", "DiscretizeObservation",
-                      "DiscretizeAction"}
+                      "DiscretizeAction", "MaskVelocity"}
 
 
 def _wrappers(env) -> list:

@@ -1,0 +1,26 @@
+# @package _global_
+# Recurrent PPO on CartPole without velocities, from rl-zoo's hyperparams/ppo_lstm.yml
+# CartPoleNoVel-v1: 8 envs x 32 steps, the whole 256-row rollout as one minibatch (8 whole env
+# sequences), 20 epochs, gamma 0.98, GAE 0.8, lr lin_0.001, clip_range lin_0.2, no entropy bonus,
+# 100k steps; an LSTM of 64 units for the actor and another for the critic (enable_critic_lstm),
+# the heads reading them directly (net_arch []), torch's default initialization (ortho_init False).
+model:
+  recurrent: lstm
+  recurrent_hidden: 64
+  hidden: []
+  activation: relu   # the zoo's activation_fn: no layer uses it with hidden []
+  init: default
+algo:
+  n_steps: 32
+  batch_size: ${rlgrad.product:${algo.n_steps},${env.num_envs},${parallel.workers}}
+  gae_lambda: 0.8
+  gamma: 0.98
+  n_epochs: 20
+  entropy_coef: 0.0
+  lr: 0.001
+  lr_schedule: linear
+  clip_range: 0.2
+  clip_range_schedule: linear
+env:
+  num_envs: 8
+total_steps: 100000

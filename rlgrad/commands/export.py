@@ -10,6 +10,13 @@ actions, the action probabilities:
 - discrete: ``(action int64 [batch], probs float32 [batch, n])``
 - continuous: ``(action float32 [batch, act_dim],)``
 
+A recurrent policy (``model.recurrent``) is exported with its state: it takes ``(obs, state)``
+(``state`` float32 ``[batch, state_size]``, the actor's recurrent state; the critic is not
+exported) and returns its outputs above followed by ``new_state``. Give it the initial state (zeros:
+``initial_state(batch)`` of the TorchScript module; ONNX's ``state`` input names its size) for each
+env's first observation of an episode, and the ``new_state`` it returned otherwise
+(docs/recurrent.md).
+
 It needs only torch (TorchScript: ``torch.jit.load``) or onnxruntime (ONNX, one file, weights
 inside), not rlgrad. Exporting needs no env (nor the packages of ``env.imports``): the policy is
 rebuilt from the checkpoint, which holds the spaces it was trained on. After writing, the file is
@@ -32,6 +39,13 @@ from torch import Tensor, nn
 
 from rlgrad.artifacts import load_trained_policy
 from rlgrad.commands import CommandSpec, Key, parse_key_values
+from rlgrad.commands.export_recurrent import (
+    RecurrentContinuousPolicy,
+    RecurrentDiscretePolicy,
+    StatefulCell,
+    check_sequences,
+    exported_state_size,
+)
 from rlgrad.distributions import CategoricalHead
 from rlgrad.errors import UserError
 from rlgrad.normalization import EPS
@@ -50,6 +64,7 @@ SPEC = CommandSpec(
               "outputs/a2c-cartpole/2026-01-01_12-00-00-000000 format=onnx out=cartpole.onnx"],
 )
 CHECK_BATCH = 64
+CHECK_STEPS = 16  # a recurrent export is checked over sequences this long, with episode starts among them
 ATOL = 1e-5
 
 
@@ -64,7 +79,7 @@ class ObservationNormalization(nn.Module):
     def __init__(self, policy):
         super().__init__()
         norm = policy.obs_norm
-        size = policy.trunk[0].in_features
+        size = policy.memory.layer.input_size if policy.recurrent else policy.trunk[0].in_features
         mean = norm.mean.detach().clone() if norm is not None else torch.zeros(size)
         inv_std = torch.rsqrt(norm.var.detach() + EPS) if norm is not None else torch.ones(size)
         self.clip = float(norm.clip) if norm is not None else float("inf")
@@ -113,7 +128,15 @@ def exportable(policy, action_space: gym.Space) -> nn.Module:
     normalization folded in), as an nn.Module."""
     normalize = ObservationNormalization(policy)
     module: nn.Module
-    if isinstance(policy.actor, CategoricalHead):
+    if policy.recurrent:
+        memory, size = StatefulCell(policy.memory), exported_state_size(policy)
+        if isinstance(policy.actor, CategoricalHead):
+            module = RecurrentDiscretePolicy(normalize, memory, policy.trunk, policy.actor.logits, size)
+        else:
+            box = cast(gym.spaces.Box, action_space)
+            module = RecurrentContinuousPolicy(normalize, memory, policy.trunk, policy.actor.mean, box.low, box.high,
+                                               size)
+    elif isinstance(policy.actor, CategoricalHead):
         module = DiscretePolicy(normalize, policy.trunk, policy.actor.logits)
     else:
         box = cast(gym.spaces.Box, action_space)  # a Gaussian head's
@@ -158,23 +181,24 @@ def export_torchscript(module: nn.Module, path: Path, metadata: dict) -> None:
         scripted.save(str(path), _extra_files={"rlgrad.json": json.dumps(metadata)})
 
 
-def export_onnx(module: nn.Module, example: Tensor, path: Path, metadata: dict) -> None:
+def export_onnx(module: nn.Module, example: tuple[Tensor, ...], path: Path, metadata: dict) -> None:
     """ONNX through the dynamo exporter, batch dimension dynamic, weights inside the one file."""
     import onnx
 
-    names = metadata["outputs"]
+    names, inputs = metadata["outputs"], metadata["inputs"]
     # The exporter logs warnings about optional packages (torchvision) and deprecations: not ours to fix.
     loggers = [logging.getLogger(name) for name in ("torch.onnx", "torch._dynamo", "torch.export")]
     levels = [logger.level for logger in loggers]
+    batch = torch.export.Dim("batch")  # every input's first dimension: the same batch
     try:
         for logger in loggers:
             logger.setLevel(logging.ERROR)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             torch.onnx.export(
-                module, (example,), str(path), dynamo=True, external_data=False, verbose=False,
-                input_names=["obs"], output_names=names,
-                dynamic_shapes={"obs": {0: torch.export.Dim("batch")}},
+                module, example, str(path), dynamo=True, external_data=False, verbose=False,
+                input_names=inputs, output_names=names,
+                dynamic_shapes={name: {0: batch} for name in inputs},
             )
     finally:
         for logger, level in zip(loggers, levels, strict=True):
@@ -184,18 +208,30 @@ def export_onnx(module: nn.Module, example: Tensor, path: Path, metadata: dict) 
     onnx.save(model, str(path))
 
 
-def run_exported(path: Path, fmt: str, obs: Tensor) -> tuple[np.ndarray, ...]:
-    """Load an exported file the way a user would (no rlgrad) and run it on ``obs``."""
+def load_exported(path: Path, fmt: str):
+    """An exported file loaded the way a user would (no rlgrad): ``run(*inputs) -> numpy outputs``."""
     if fmt == "torchscript":
         with warnings.catch_warnings():
             warnings.filterwarnings("ignore", category=DeprecationWarning, message=".*torch.jit")
             loaded = torch.jit.load(str(path))
-        with torch.inference_mode():
-            return tuple(t.numpy() for t in loaded(obs))
+
+        def run_torchscript(*inputs: Tensor) -> tuple[np.ndarray, ...]:
+            with torch.inference_mode():
+                return tuple(t.numpy() for t in loaded(*inputs))
+        return run_torchscript
     import onnxruntime as ort
 
     session = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
-    return tuple(session.run(None, {"obs": obs.numpy()}))
+    names = [i.name for i in session.get_inputs()]
+
+    def run_onnx(*inputs: Tensor) -> tuple[np.ndarray, ...]:
+        return tuple(session.run(None, {name: t.numpy() for name, t in zip(names, inputs, strict=True)}))
+    return run_onnx
+
+
+def run_exported(path: Path, fmt: str, obs: Tensor) -> tuple[np.ndarray, ...]:
+    """Load an exported file the way a user would (no rlgrad) and run it on ``obs``."""
+    return load_exported(path, fmt)(obs)
 
 
 def max_difference(expected: tuple[Tensor, ...], actual: tuple[np.ndarray, ...]) -> float:
@@ -241,25 +277,32 @@ def export_run(target: str | Path, format: str = "torchscript", checkpoint: str 
         "env": trained.config.env.id,
         "observation_space": str(trained.observation_space),
         "action_space": str(space),
-        "inputs": ["obs"],
-        "outputs": output_names(space),
+        "inputs": ["obs", "state"] if trained.policy.recurrent else ["obs"],
+        "outputs": output_names(space) + (["new_state"] if trained.policy.recurrent else []),
+        "state_size": exported_state_size(trained.policy),
         "checkpoint": str(trained.checkpoint_path),
         "checkpoint_env_steps": trained.env_steps,
         "algo": trained.config.algo.name,
     }
     observation_space = cast(gym.spaces.Box, trained.observation_space)  # the policy's: a flat Box
     obs = random_observations(observation_space, CHECK_BATCH)
+    size = metadata["state_size"]
     if format == "torchscript":
         export_torchscript(module, path, metadata)
     else:
-        export_onnx(module, obs[:2], path, metadata)
+        export_onnx(module, (obs[:2], torch.zeros(2, size)) if size else (obs[:2],), path, metadata)
 
-    expected = reference_outputs(trained.policy, space, obs)
-    difference = max_difference(expected, run_exported(path, format, obs))
+    if size:  # whole sequences, with the state carried and reset at episode starts
+        difference = check_sequences(trained.policy, space, path, format, observation_space)
+        checked = f"{CHECK_BATCH} random sequences of {CHECK_STEPS} steps"
+    else:
+        difference = max_difference(reference_outputs(trained.policy, space, obs), run_exported(path, format, obs))
+        checked = f"{CHECK_BATCH} random observations"
     if not difference <= ATOL:
         raise UserError(f"the exported policy {path} differs from the checkpoint by {difference:.3g} "
-                        f"(> {ATOL}) on random observations: please report this")
+                        f"(> {ATOL}) on {checked}: please report this")
     print(f"exported {trained.checkpoint_path} ({trained.config.env.id}) as {format}: {path}")
-    print(f"inputs: obs float32 [batch, {observation_space.shape[0]}]; outputs: {', '.join(metadata['outputs'])}; "
-          f"checked on {CHECK_BATCH} random observations (max difference {difference:.2g})")
+    state = f", state float32 [batch, {size}] (zeros at an episode's first step)" if size else ""
+    print(f"inputs: obs float32 [batch, {observation_space.shape[0]}]{state}; outputs: "
+          f"{', '.join(metadata['outputs'])}; checked on {checked} (max difference {difference:.2g})")
     return path

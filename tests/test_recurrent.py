@@ -1,0 +1,344 @@
+"""Recurrent policies (model.recurrent): the cells are torch's, the state is the initial one at
+every episode's first step (rollouts, evaluation, autoreset rows included), the update replays what
+acting saw, sequences of one step are the feed-forward update, exports play whole episodes as the
+checkpoint does, and MaskVelocity hides the velocities."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+
+from conftest import SMOKE, compose_config
+from rlgrad.algos import make_algorithm
+from rlgrad.build import Agent, build_optimizer, build_policy, seed_everything
+from rlgrad.config.schema import EnvConfig, ModelConfig
+from rlgrad.config.validate import load_config
+from rlgrad.envs import make_vec_env
+from rlgrad.envs.actions import EnvActions
+from rlgrad.evaluation import EpisodeMemory, Evaluator
+from rlgrad.learner import Learner
+from rlgrad.policies import PolicyNetwork, run_mlp
+from rlgrad.recurrent import RecurrentCell, gru_cell, lstm_cell, reset_where
+from rlgrad.rollout import Collector, EpisodeStats, Rollout
+
+KINDS = ("lstm", "gru")
+
+
+# ---- the cells --------------------------------------------------------------------------------------
+@pytest.mark.parametrize("kind", KINDS)
+def test_the_cells_are_torchs_and_a_replay_is_the_steps_with_their_resets(kind):
+    torch.manual_seed(0)
+    cell = RecurrentCell(kind, 3, 5)
+    torch_cell = torch.nn.LSTMCell(3, 5) if kind == "lstm" else torch.nn.GRUCell(3, 5)
+    for name, weight in zip(("weight_ih", "weight_hh", "bias_ih", "bias_hh"), cell.weights(), strict=True):
+        setattr(torch_cell, name, weight)
+    x, state = torch.randn(4, 3), torch.randn(4, cell.state_size)
+    new = cell.step(x, state)
+    if kind == "lstm":
+        h, c = torch_cell(x, (state[:, :5], state[:, 5:]))
+        torch.testing.assert_close(new, torch.cat([h, c], dim=-1))
+    else:
+        torch.testing.assert_close(new, torch_cell(x, state))
+    # A replay of 9 steps with episode starts scattered over it: what stepping with the resets gives.
+    xs, starts = torch.randn(9, 4, 3), torch.rand(9, 4) < 0.3
+    starts[:, 0] = False  # one column never resets: its state comes from the given one throughout
+    out, last = cell.replay(xs, starts, state)
+    s, outs = state, []
+    for t in range(9):
+        s = cell.step(xs[t], reset_where(s, starts[t]))
+        outs.append(cell.output(s))
+    torch.testing.assert_close(out, torch.stack(outs), atol=1e-6, rtol=0)
+    torch.testing.assert_close(last, s, atol=1e-6, rtol=0)
+    assert lstm_cell is not gru_cell
+
+
+# ---- the state at episode starts ---------------------------------------------------------------------
+class CountingEnv(gym.Env):
+    """obs = [10 * episode + t]: t = 0 is an episode's first observation; it terminates after 3 steps."""
+
+    observation_space = gym.spaces.Box(-1e6, 1e6, (1,), dtype=np.float32)
+    action_space = gym.spaces.Discrete(2)
+
+    def __init__(self, length: int = 3):
+        self.length, self.episode, self.t = length, -1, 0
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self.episode, self.t = self.episode + 1, 0
+        return np.array([10.0 * self.episode], dtype=np.float32), {}
+
+    def step(self, action):
+        self.t += 1
+        return np.array([10.0 * self.episode + self.t], dtype=np.float32), 0.5, self.t >= self.length, False, {}
+
+
+if "tests/Counting-v0" not in gym.registry:  # one env terminates after 3 steps, a time limit cuts another at 2
+    gym.register("tests/Counting-v0", entry_point=CountingEnv)
+
+
+def counting_policy(kind: str, critic_memory: bool = True) -> PolicyNetwork:
+    torch.manual_seed(1)
+    return PolicyNetwork(CountingEnv.observation_space, CountingEnv.action_space,
+                         ModelConfig(hidden=[4], recurrent=kind, recurrent_hidden=3, shared=not critic_memory))
+
+
+def record_steps(policy: PolicyNetwork) -> list[tuple[torch.Tensor, torch.Tensor, torch.Tensor]]:
+    """Every (observation, state, new state) of the actor's recurrent layer's steps, as acting calls it."""
+    seen, step = [], policy.memory.step
+
+    def recording(x, state):
+        new = step(x, state)
+        seen.append((x[:, 0].clone(), state.clone(), new.clone()))
+        return new
+
+    policy.memory.step = recording
+    return seen
+
+
+def assert_initial_exactly_at_episode_starts(seen) -> int:
+    starts = 0
+    for obs, state, _ in seen:
+        first = torch.remainder(obs, 10) == 0  # the observations that begin an episode
+        zero = (state == 0).all(dim=1)
+        assert torch.equal(first, zero), (obs, state)
+        starts += int(first.sum())
+    return starts
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_the_state_is_initial_at_every_episodes_first_step_of_a_rollout(kind):
+    envs = gym.vector.SyncVectorEnv([CountingEnv, lambda: gym.wrappers.TimeLimit(CountingEnv(length=9), 2)])
+    policy = counting_policy(kind)
+    seen = record_steps(policy)
+    collector = Collector(envs, policy, seed=0, device=torch.device("cpu"))
+    rollouts = [collector.collect(5) for _ in range(3)]  # episodes and autoreset rows across rollouts
+    # 15 steps per env: episodes of 3 (+ an autoreset row) and of 2 (truncated, + its autoreset row).
+    assert assert_initial_exactly_at_episode_starts(seen) == 4 + 5
+    autoreset = [obs for obs, *_ in seen if (torch.remainder(obs, 10) == 3).any()]
+    assert autoreset  # the autoreset rows read the ended episode's state (the bootstrap's), not zeros
+    for batch in rollouts:  # the rollout records where episodes start, as the update will replay them
+        assert torch.equal(batch.starts[1:], ~batch.valid)
+        assert batch.initial_state.shape == (2, policy.state_size)
+    envs.close()
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_evaluation_starts_every_episode_from_the_initial_state_and_leaves_training_alone(kind):
+    policy = counting_policy(kind)
+    envs = gym.vector.SyncVectorEnv([CountingEnv, CountingEnv])
+    collector = Collector(envs, policy, seed=0, device=torch.device("cpu"))
+    collector.collect(4)
+    training_state = collector.state.clone()
+    seen = record_steps(policy)
+    evaluator = Evaluator(EnvConfig(id="tests/Counting-v0", vectorization="sync"), 5, torch.device("cpu"))
+    try:
+        result = evaluator.evaluate(policy, deterministic=True, seed=0)
+    finally:
+        evaluator.close()
+    assert result.lengths == [3] * 5
+    # 5 envs play one episode each, then step through the autoreset row and a new episode's first step.
+    assert assert_initial_exactly_at_episode_starts(seen) >= 5
+    assert torch.equal(collector.state, training_state)
+    envs.close()
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_the_update_replays_what_acting_saw(kind):
+    envs = gym.vector.SyncVectorEnv([CountingEnv, lambda: gym.wrappers.TimeLimit(CountingEnv(length=9), 2), CountingEnv])
+    policy = counting_policy(kind)
+    collector = Collector(envs, policy, seed=0, device=torch.device("cpu"))
+    collector.collect(3)  # the next rollout starts mid-episode, from a state that is not the initial one
+    seen = record_steps(policy)
+    batch = collector.collect(7)
+    assert (batch.initial_state != 0).any()
+    acted = torch.stack([policy.memory.output(new) for *_, new in seen])
+    actor_state = batch.initial_state[:, :policy.memory.state_size]
+    replayed, last = policy.memory.replay(batch.obs[:7], batch.starts[:7], actor_state)
+    torch.testing.assert_close(replayed, acted, atol=1e-6, rtol=0)
+    torch.testing.assert_close(last, collector.state[:, :policy.memory.state_size], atol=1e-6, rtol=0)
+    envs.close()
+
+
+# ---- sequences of one step are the feed-forward update -----------------------------------------------
+class FeedForward(torch.nn.Module):
+    """A recurrent policy whose every step reads the initial state, as the feed-forward function it
+    then is, computed directly with torch.nn.LSTMCell / GRUCell on its weights."""
+
+    recurrent = False
+    obs_norm = return_norm = None
+    has_critic = True
+
+    def __init__(self, policy: PolicyNetwork):
+        super().__init__()
+        self.inner = policy
+        self.cells = [self._torch_cell(m) for m in (policy.memory, policy.critic_memory)]
+
+    @staticmethod
+    def _torch_cell(memory: RecurrentCell):
+        layer = memory.layer
+        cell = (torch.nn.LSTMCell if memory.lstm else torch.nn.GRUCell)(layer.input_size, memory.hidden)
+        for name, weight in zip(("weight_ih", "weight_hh", "bias_ih", "bias_hh"), memory.weights(), strict=True):
+            setattr(cell, name, weight)  # the same Parameter objects
+        return cell
+
+    def _hidden(self, cell, obs):
+        zeros = torch.zeros(obs.shape[0], cell.hidden_size)
+        out = cell(obs, (zeros, zeros)) if isinstance(cell, torch.nn.LSTMCell) else cell(obs, zeros)
+        return out[0] if isinstance(out, tuple) else out
+
+    def evaluate_rollout(self, obs, acting_rows):
+        policy = self.inner
+        features = run_mlp(policy.trunk, self._hidden(self.cells[0], obs))
+        critic = run_mlp(policy.critic_trunk, self._hidden(self.cells[1], obs))
+        return policy.actor.forward(features[:acting_rows]), run_mlp(policy.critic, critic).squeeze(-1)
+
+    def forward(self, obs):
+        return self.evaluate_rollout(obs, obs.shape[0])
+
+
+def every_step_starts(T: int, N: int, state_size: int) -> Rollout:
+    g = torch.Generator().manual_seed(5)
+    valid = torch.ones(T, N, dtype=torch.bool)
+    done = torch.zeros(T, N, dtype=torch.bool)
+    done[0, 1] = True
+    return Rollout(obs=torch.randn(T + 1, N, 4, generator=g), actions=torch.randint(0, 2, (T, N), generator=g),
+                   rewards=torch.rand(T, N, generator=g), terminated=done.clone(), done=done, valid=valid,
+                   steps=T * N, episodes=EpisodeStats(), starts=torch.ones(T + 1, N, dtype=torch.bool),
+                   initial_state=torch.randn(N, state_size, generator=g))  # read nowhere: every step starts anew
+
+
+class Given:
+    def __init__(self, algorithm, batch):
+        self.algorithm, self.batch = algorithm, batch
+
+    def collect(self, max_episodes=None):
+        return self.batch
+
+    def __getattr__(self, name):
+        return getattr(self.algorithm, name)
+
+
+def one_update(config, policy, batch):
+    algorithm = make_algorithm(config.algo, policy, None, config)
+    learner = Learner(Agent(envs=None, policy=policy, collector=None, algorithm=Given(algorithm, batch)),
+                      build_optimizer(config.algo, policy.parameters()), config.algo.max_grad_norm)
+    terms = learner.update().terms
+    return terms, torch.cat([p.grad.flatten() for p in policy.parameters()]).clone(), \
+        torch.cat([p.detach().flatten() for p in policy.parameters()])
+
+
+@pytest.mark.parametrize("kind", KINDS)
+@pytest.mark.parametrize("algo", [
+    ("algo=a2c", "algo.n_steps=4", "env.num_envs=6", "algo.entropy_coef=0.01"),
+    # n_steps 1: each env column is one step; 2 epochs of 3 minibatches of 2 columns (= 2 rows)
+    ("algo=ppo", "algo.n_steps=1", "env.num_envs=6", "algo.batch_size=2", "algo.n_epochs=2", "algo.lr=0.01"),
+], ids=["a2c", "ppo"])
+def test_sequences_of_one_step_are_the_feed_forward_update(kind, algo):
+    config = load_config(compose_config(*SMOKE, *algo, f"model.recurrent={kind}", "model.recurrent_hidden=8",
+                                        "model.shared=false", "model.hidden=[16]", "model.critic_hidden=[]"))
+    T, N = config.algo.n_steps, config.env.num_envs
+    space = gym.spaces.Box(-1.0, 1.0, (4,))
+    seed_everything(0)
+    recurrent = build_policy(config.model, space, gym.spaces.Discrete(2), config.algo)
+    seed_everything(0)
+    twin = build_policy(config.model, space, gym.spaces.Discrete(2), config.algo)
+    batch = every_step_starts(T, N, recurrent.state_size)
+    start = torch.cat([p.detach().flatten() for p in recurrent.parameters()]).clone()
+    terms, grads, params = one_update(config, recurrent, batch)
+    ff_terms, ff_grads, ff_params = one_update(config, FeedForward(twin), batch)
+    assert (params - start).abs().max() > 1e-4  # a real step
+    torch.testing.assert_close(grads, ff_grads, atol=1e-5, rtol=1e-4)
+    # (Adam's steps magnify float rounding where a gradient is tiny: well under one step of lr 0.01 apart)
+    torch.testing.assert_close(params, ff_params, atol=1e-5, rtol=0)
+    assert terms["value_loss"] == pytest.approx(ff_terms["value_loss"], rel=1e-5)
+
+
+# ---- exports play whole episodes as the checkpoint does ----------------------------------------------
+def play(policy, env_cfg: EnvConfig, step_export, size: int, episodes: int = 2, seed: int = 3) -> int:
+    """Play ``episodes`` whole episodes per env with the checkpoint's policy; at each step the export
+    (``step_export(obs, state) -> (action, new_state)``, reset to zeros at episode starts) must pick
+    the same action. Returns the steps compared."""
+    envs = make_vec_env(env_cfg, 3)
+    to_env = EnvActions(envs.single_action_space)
+    memory = EpisodeMemory(policy, 3)
+    exported = torch.zeros(3, size)
+    finished, compared = np.zeros(3, dtype=int), 0
+    obs, _ = envs.reset(seed=seed)
+    try:
+        with torch.inference_mode():
+            while (finished < episodes).any():
+                obs_t = torch.as_tensor(obs, dtype=torch.float32)
+                starts = torch.from_numpy(memory.start.copy())
+                action = memory.act(obs_t, deterministic=True)
+                exported = torch.where(starts.unsqueeze(-1), torch.zeros_like(exported), exported)
+                exported_action, exported = step_export(obs_t, exported)
+                assert np.array_equal(np.asarray(exported_action), action.numpy()), compared
+                compared += 3
+                obs, _, terminated, truncated, _ = envs.step(to_env(action))
+                finished += (terminated | truncated) & ~memory.pending
+                memory.stepped(terminated | truncated)
+    finally:
+        envs.close()
+    return compared
+
+
+@pytest.fixture(scope="module")
+def recurrent_run(tmp_path_factory):
+    from rlgrad.run import train
+
+    directory = tmp_path_factory.mktemp("recurrent") / "run"
+    train(compose_config(*SMOKE, "algo=ppo", "env=cartpole_novel", "total_steps=600", "algo.n_epochs=2",
+                         "model.recurrent_hidden=16", "model.normalize_obs=true"), directory)
+    return directory
+
+
+@pytest.mark.filterwarnings("ignore:`torch.jit.load` is deprecated:DeprecationWarning")
+@pytest.mark.parametrize("fmt", ["torchscript", "onnx"])
+def test_an_export_plays_whole_episodes_as_the_checkpoint_does(recurrent_run, fmt, tmp_path):
+    from rlgrad.artifacts import load_trained_policy
+    from rlgrad.commands.export import export_run, load_exported
+
+    path = export_run(recurrent_run, format=fmt, checkpoint="last", out=tmp_path / f"policy.{fmt}")
+    trained = load_trained_policy(recurrent_run, "last")
+    run = load_exported(path, fmt)
+    size = trained.policy.memory.state_size
+    if fmt == "torchscript":
+        loaded = torch.jit.load(str(path))
+        assert torch.equal(loaded.initial_state(5), torch.zeros(5, size))
+
+    def step_export(obs, state):
+        action, _probs, new_state = run(obs, state)
+        return action, torch.as_tensor(new_state)
+
+    assert play(trained.policy, trained.config.env, step_export, size) > 30
+
+
+# ---- MaskVelocity -------------------------------------------------------------------------------------
+@pytest.mark.parametrize("env_id, masked", [("CartPole-v1", [1, 3]), ("Pendulum-v1", [2]),
+                                            ("MountainCarContinuous-v0", [1])])
+def test_mask_velocity_zeroes_the_velocities(env_id, masked):
+    plain = make_vec_env(EnvConfig(id=env_id, vectorization="sync"), 2)
+    hidden = make_vec_env(EnvConfig(id=env_id, vectorization="sync", wrappers=["MaskVelocity"]), 2)
+    try:
+        for envs in (plain, hidden):
+            envs.reset(seed=4)
+        for _ in range(5):
+            action = plain.action_space.sample()
+            full, *_ = plain.step(action)
+            seen, *_ = hidden.step(action)
+        kept = [i for i in range(full.shape[1]) if i not in masked]
+        assert (seen[:, masked] == 0).all() and (full[:, masked] != 0).any()
+        np.testing.assert_array_equal(seen[:, kept], full[:, kept])
+        assert hidden.single_observation_space == plain.single_observation_space
+    finally:
+        plain.close()
+        hidden.close()
+
+
+def test_the_novel_presets_are_recurrent_where_the_algorithm_can_be():
+    ppo = load_config(compose_config("algo=ppo", "env=cartpole_novel"))
+    assert ppo.env.wrappers == ["MaskVelocity"] and ppo.env.name == "cartpole_novel"
+    assert (ppo.model.recurrent, ppo.model.recurrent_hidden, ppo.model.hidden) == ("lstm", 64, [])
+    assert (ppo.algo.n_steps, ppo.algo.batch_size, ppo.env.num_envs, ppo.total_steps) == (32, 256, 8, 100_000)
+    assert load_config(compose_config("algo=ppo", "env=pendulum_novel")).model.recurrent == "lstm"
+    assert load_config(compose_config("algo=reinforce", "env=cartpole_novel")).model.recurrent == "none"

@@ -72,8 +72,18 @@ class CountingEnv(gym.Env):
         return np.array([10.0 * self.episode + self.t], dtype=np.float32), 0.5, self.t >= self.length, False, {}
 
 
-if "tests/Counting-v0" not in gym.registry:  # one env terminates after 3 steps, a time limit cuts another at 2
-    gym.register("tests/Counting-v0", entry_point=CountingEnv)
+class VaryingEnv(CountingEnv):
+    """CountingEnv whose episodes last 2, 3 or 4 steps, by the seed of its first reset: in a batched
+    evaluation the envs that finish first step on through autoreset rows into new episodes."""
+
+    def reset(self, *, seed=None, options=None):
+        if seed is not None:
+            self.length = 2 + seed % 3
+        return super().reset(seed=seed, options=options)
+
+
+if "tests/Counting-v0" not in gym.registry:
+    gym.register("tests/Counting-v0", entry_point=VaryingEnv)
 
 
 def counting_policy(kind: str, critic_memory: bool = True) -> PolicyNetwork:
@@ -135,9 +145,9 @@ def test_evaluation_starts_every_episode_from_the_initial_state_and_leaves_train
         result = evaluator.evaluate(policy, deterministic=True, seed=0)
     finally:
         evaluator.close()
-    assert result.lengths == [3] * 5
-    # 5 envs play one episode each, then step through the autoreset row and a new episode's first step.
-    assert assert_initial_exactly_at_episode_starts(seen) >= 5
+    assert result.lengths == [2, 3, 4, 2, 3]
+    # The envs of 2 steps go on through their autoreset row into a new episode's first step (a 6th and 7th start).
+    assert assert_initial_exactly_at_episode_starts(seen) == 7
     assert torch.equal(collector.state, training_state)
     envs.close()
 

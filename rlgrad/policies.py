@@ -192,14 +192,14 @@ class PolicyNetwork(nn.Module):
         batch = obs.shape[1]
         obs = self._observe(obs)
         actor_state, critic_state = self._split(state.detach())
-        actor_out, _ = self.memory.replay(obs, starts, actor_state)
+        actor_out = self.memory.replay(obs, starts, actor_state)
         features = run_mlp(self.trunk, actor_out.flatten(0, 1))
         dist = self.actor.forward(features[:acting_steps * batch])
         if not self.has_critic:
             return dist, None
         critic_in = features
         if self.critic_memory is not None:
-            critic_in = self.critic_memory.replay(obs, starts, critic_state)[0].flatten(0, 1)
+            critic_in = self.critic_memory.replay(obs, starts, critic_state).flatten(0, 1)
         return dist, self._value(critic_in, features)
 
     def act(self, obs: Tensor, deterministic: bool = False, generator: torch.Generator | None = None,

@@ -14,6 +14,8 @@ episode start.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import torch
 from torch import Tensor, nn
 from torch.nn import functional as F
@@ -51,18 +53,51 @@ def reset_where(state: Tensor, starts: Tensor) -> Tensor:
     return torch.where(starts.unsqueeze(-1), torch.zeros_like(state), state)
 
 
-def stretches(starts: Tensor) -> list[tuple[int, int]]:
-    """The spans ``[t0, t1)`` of a sequence that run as one fused layer call: a span ends before
-    every step at which some row (bool ``starts`` ``[L, B]``) begins an episode, so that its state
-    can be reset there. (A packed call over episode segments would be one call, but its backward is
-    several times slower on the CPU than these few plain ones.)
+@dataclass(frozen=True)
+class Segments:
+    """A rollout's columns cut into episode segments, to run side by side in one layer call.
 
-    >>> stretches(torch.tensor([[True, False], [False, False], [False, True], [False, False]]))
-    [(0, 2), (2, 4)]
+    Column ``b``'s steps ``[0, L)`` are cut before every step where ``starts[t, b]`` (``t > 0``);
+    segment ``s`` holds the steps ``first[s] .. first[s] + lengths[s] - 1`` of column ``column[s]``,
+    and step ``(t, b)`` is step ``offset[t, b]`` of segment ``segment[t, b]``."""
+
+    segment: Tensor  # [L, B] long
+    offset: Tensor  # [L, B] long
+    lengths: Tensor  # [S] long
+    column: Tensor  # [S] long
+    first: Tensor  # [S] long
+
+    def padded_rows(self) -> Tensor:
+        """``[longest, S]``: each segment's ``i``-th step as its flat row ``t * B + b`` in the rollout,
+        or ``L * B`` (a padding row, one past the last) beyond the segment's length."""
+        L, B = self.segment.shape
+        steps = torch.arange(int(self.lengths.max()), device=self.lengths.device).unsqueeze(1)
+        rows = (self.first.unsqueeze(0) + steps) * B + self.column.unsqueeze(0)
+        return torch.where(steps < self.lengths.unsqueeze(0), rows, torch.full_like(rows, L * B))
+
+
+def segments(starts: Tensor) -> Segments:
+    """Cut ``[L, B]`` columns at their episode starts (bool ``starts``; ``starts[0]`` cuts nothing:
+    a column's first segment begins at 0 either way).
+
+    >>> cut = segments(torch.tensor([[True, False], [False, True], [True, False]]))
+    >>> cut.segment.tolist(), cut.offset.tolist(), cut.lengths.tolist(), cut.column.tolist(), cut.first.tolist()
+    ([[0, 2], [0, 3], [1, 3]], [[0, 0], [1, 0], [0, 1]], [2, 1, 1, 2], [0, 0, 1, 1], [0, 2, 0, 1])
     """
-    cuts = (torch.nonzero(starts[1:].any(dim=1)).flatten() + 1).tolist()
-    bounds = [0, *cuts, starts.shape[0]]
-    return [(a, b) for a, b in zip(bounds[:-1], bounds[1:], strict=True) if b > a]
+    L, B = starts.shape
+    new = starts.clone()
+    new[0] = True
+    within = torch.cumsum(new.long(), dim=0) - 1  # each step's segment within its column
+    counts = within[-1] + 1
+    segment = within + (torch.cumsum(counts, dim=0) - counts).unsqueeze(0)
+    steps = torch.arange(L, device=starts.device).unsqueeze(1).expand(L, B)
+    columns = torch.arange(B, device=starts.device).unsqueeze(0).expand(L, B)
+    first = torch.empty(int(counts.sum()), dtype=torch.long, device=starts.device)
+    column = torch.empty_like(first)
+    first[segment[new]] = steps[new]
+    column[segment[new]] = columns[new]
+    lengths = torch.bincount(segment.flatten(), minlength=first.numel())
+    return Segments(segment, steps - first[segment], lengths, column, first)
 
 
 class RecurrentCell(nn.Module):
@@ -94,20 +129,23 @@ class RecurrentCell(nn.Module):
         """What the layer passes on: ``h``."""
         return state[..., :self.hidden]
 
-    def replay(self, x: Tensor, starts: Tensor, state: Tensor) -> tuple[Tensor, Tensor]:
-        """A sequence ``x`` ``[L, B, in_dim]`` from ``state`` ``[B, state_size]``, reset to the
-        initial state where ``starts`` ``[L, B]`` begins an episode: ``(h of every step
-        [L, B, hidden], the last state)``, what :meth:`step` after step gives (up to float
-        rounding), in one fused layer call per :func:`stretches` span."""
-        outputs = []
-        for t0, t1 in stretches(starts):
-            state = reset_where(state, starts[t0])
-            h0 = state[:, :self.hidden].unsqueeze(0).contiguous()
-            if self.lstm:
-                out, (h, c) = self.layer(x[t0:t1], (h0, state[:, self.hidden:].unsqueeze(0).contiguous()))
-                state = torch.cat([h[0], c[0]], dim=-1)
-            else:
-                out, h = self.layer(x[t0:t1], h0)
-                state = h[0]
-            outputs.append(out)
-        return torch.cat(outputs) if outputs else x.new_zeros((0, x.shape[1], self.hidden)), state
+    def replay(self, x: Tensor, starts: Tensor, state: Tensor) -> Tensor:
+        """``h`` of every step ``[L, B, hidden]`` of a sequence ``x`` ``[L, B, in_dim]`` from
+        ``state`` ``[B, state_size]``, reset to the initial state where ``starts`` ``[L, B]`` begins
+        an episode: what :meth:`step` after step gives, up to float rounding.
+
+        One call of the fused layer: the columns' episode :func:`segments` run side by side, each
+        from its own first state and padded to the longest (the padding's outputs are dropped).
+        On the CPU this is several times faster than a call per stretch between resets, or a
+        packed sequence, or a loop of steps."""
+        cut = segments(starts)
+        # Every segment starts from the initial state, but a column's first one when it goes on with an episode.
+        first = torch.zeros((cut.lengths.numel(), self.state_size), dtype=state.dtype, device=state.device)
+        first[cut.segment[0]] = reset_where(state, starts[0])
+        rows = torch.cat([x.flatten(0, 1), x.new_zeros((1, x.shape[-1]))])  # the last row pads
+        h0 = first[:, :self.hidden].unsqueeze(0).contiguous()
+        if self.lstm:
+            out, _ = self.layer(rows[cut.padded_rows()], (h0, first[:, self.hidden:].unsqueeze(0).contiguous()))
+        else:
+            out, _ = self.layer(rows[cut.padded_rows()], h0)
+        return out[cut.offset, cut.segment]

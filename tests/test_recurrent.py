@@ -42,13 +42,12 @@ def test_the_cells_are_torchs_and_a_replay_is_the_steps_with_their_resets(kind):
     # A replay of 9 steps with episode starts scattered over it: what stepping with the resets gives.
     xs, starts = torch.randn(9, 4, 3), torch.rand(9, 4) < 0.3
     starts[:, 0] = False  # one column never resets: its state comes from the given one throughout
-    out, last = cell.replay(xs, starts, state)
+    out = cell.replay(xs, starts, state)
     s, outs = state, []
     for t in range(9):
         s = cell.step(xs[t], reset_where(s, starts[t]))
         outs.append(cell.output(s))
     torch.testing.assert_close(out, torch.stack(outs), atol=1e-6, rtol=0)
-    torch.testing.assert_close(last, s, atol=1e-6, rtol=0)
     assert lstm_cell is not gru_cell
 
 
@@ -163,9 +162,10 @@ def test_the_update_replays_what_acting_saw(kind):
     assert (batch.initial_state != 0).any()
     acted = torch.stack([policy.memory.output(new) for *_, new in seen])
     actor_state = batch.initial_state[:, :policy.memory.state_size]
-    replayed, last = policy.memory.replay(batch.obs[:7], batch.starts[:7], actor_state)
+    replayed = policy.memory.replay(batch.obs[:7], batch.starts[:7], actor_state)
     torch.testing.assert_close(replayed, acted, atol=1e-6, rtol=0)
-    torch.testing.assert_close(last, collector.state[:, :policy.memory.state_size], atol=1e-6, rtol=0)
+    # ... up to the state the next rollout starts from (h: the outputs; c took part in them)
+    torch.testing.assert_close(replayed[-1], policy.memory.output(collector.state), atol=1e-6, rtol=0)
     envs.close()
 
 

@@ -74,6 +74,15 @@ BAD_TRAIN_ARGS = [
     (["algo.episodes_per_update=4"], "algo.episodes_per_update is a key of algo=reinforce, not of algo=a2c"),
     (["algo=reinforce", "model=actor_critic"], "algo=reinforce trains a policy-only network: use model=mlp"),
     (["algo=a2c", "model=mlp"], "algo=a2c needs a critic: use model=actor_critic"),
+    (["model.recurrent=rnn"], "model.recurrent='rnn' is not allowed: choose one of none, lstm, gru"),
+    (["model.recurrent=lstm", "model.recurrent_hidden=0"],
+     "model.recurrent_hidden=0 is invalid: it must be >= 1 (for example model.recurrent_hidden=64)"),
+    (["model.recurrent=gru", "model.recurrent_hidden=-8"], "model.recurrent_hidden=-8 is invalid: it must be >= 1"),
+    (["algo=reinforce", "model.recurrent=lstm"], "model.recurrent=lstm needs an algorithm that replays n-step rollouts "
+     "as sequences, and algo=reinforce does not: use algo=a2c"),
+    (["algo=ppo", "model.recurrent=lstm", "algo.n_steps=32", "algo.batch_size=48"],
+     "algo.batch_size=48 is invalid with model.recurrent: a minibatch holds whole env sequences of algo.n_steps=32 "
+     "rows, so it must be a multiple of 32"),
     (["resume=/definitely/not/here"], "resume=/definitely/not/here: no such directory"),
     (["algo.lr=="], "cannot parse override 'algo.lr=='"),
     (["--flag"], None),

@@ -32,12 +32,18 @@ RESUME_RUN = ("experiment=smoke", "progress=none", "total_steps=3000", "checkpoi
     # PPO: the minibatch order's generator is in the checkpoint; the clip range follows the global step.
     ("sync", ("algo=ppo", "algo.n_steps=32", "algo.batch_size=16", "algo.n_epochs=2", "algo.clip_range_schedule=linear",
               "model.normalize_obs=true", "algo.normalize_reward=true")),
-], ids=["vector", "sync", "sync-sde", "sync-ppo"])
+    # A recurrent policy stopped mid-episode: each env's state is the collector's, in the checkpoint.
+    ("sync", ("algo=ppo", "env=cartpole_novel", "algo.n_epochs=2", "model.recurrent_hidden=16")),
+    ("sync", ("env=cartpole_novel", "model.recurrent=lstm", "model.recurrent_hidden=16")),
+], ids=["vector", "sync", "sync-sde", "sync-ppo", "sync-ppo-lstm", "sync-a2c-lstm"])
 def test_resume_from_a_checkpoint_matches_the_uninterrupted_run(tmp_path, vectorization, extra, capsys):
     full = tmp_path / "full"
     train(compose_config(*RESUME_RUN, f"env.vectorization={vectorization}", *extra), full)
     periodic = sorted((full / "checkpoints").glob("step_*.pt"), key=lambda p: int(p.stem[5:]))
     assert len(periodic) >= 2
+    collector = checkpoint.load(periodic[0])["collector"]
+    if collector["state"] is not None:  # mid-episode: the envs' states are not the initial one
+        assert (collector["episode_length"] > 0).all() and (collector["state"] != 0).any(dim=1).all()
     # The same run, as if it had stopped right after its first periodic checkpoint.
     stopped = tmp_path / "stopped"
     shutil.copytree(full, stopped)

@@ -217,10 +217,10 @@ def check_values(config: TrainConfig) -> None:
         raise ConfigError(f"algo={config.algo.name} with parallel={parallel.mode}: {spec.async_refusal or 'not supported'}")
     need(parallel.workers >= 1, "parallel.workers", parallel.workers, ">= 1")
     if config.model.recurrent != "none" and not spec.recurrent:
-        able = ", ".join(name for name, other in ALGORITHMS.items() if other.recurrent)
+        able = [name for name, other in ALGORITHMS.items() if other.recurrent]
         raise ConfigError(f"model.recurrent={config.model.recurrent} needs an algorithm that replays n-step rollouts as "
-                          f"sequences, and algo={config.algo.name} does not: use algo={able.split(', ')[0]} (or "
-                          f"{able}), or model.recurrent=none")
+                          f"sequences, and algo={config.algo.name} does not: use algo={', '.join(able[:-1])} or "
+                          f"{able[-1]}, or model.recurrent=none")
     if parallel.mode == "none" and parallel.workers != 1:
         raise ConfigError(f"parallel.workers={parallel.workers} needs a parallel layout: "
                           f"add parallel=sync or parallel=async")

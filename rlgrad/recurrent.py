@@ -138,6 +138,8 @@ class RecurrentCell(nn.Module):
         from its own first state and padded to the longest (the padding's outputs are dropped).
         On the CPU this is several times faster than a call per stretch between resets, or a
         packed sequence, or a loop of steps."""
+        if x.shape[1] == 0:  # a rank with no column in a minibatch
+            return x.new_zeros((x.shape[0], 0, self.hidden))
         cut = segments(starts)
         # Every segment starts from the initial state, but a column's first one when it goes on with an episode.
         first = torch.zeros((cut.lengths.numel(), self.state_size), dtype=state.dtype, device=state.device)

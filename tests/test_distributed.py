@@ -102,10 +102,14 @@ def make_rollout(T: int = 6, N: int = 4) -> Rollout:
     for env in (1, N // 2 + 1):  # second env of each half is truncated at t=3
         done[3, env] = True
         valid[4, env] = False
+    starts = torch.zeros(T + 1, N, dtype=torch.bool)  # a recurrent policy's: the row after each autoreset row
+    starts[1:] = ~valid
+    starts[0, N - 1] = True  # one env begins an episode with the rollout; the others go on with theirs
     return Rollout(
         obs=torch.randn(T + 1, N, 4, generator=g), actions=torch.randint(0, 2, (T, N), generator=g),
         rewards=torch.rand(T, N, generator=g), terminated=terminated, done=done, valid=valid,
-        steps=int(valid.sum()), episodes=EpisodeStats(),
+        steps=int(valid.sum()), episodes=EpisodeStats(), starts=starts,
+        initial_state=torch.randn(N, RECURRENT_STATE, generator=g),
     )
 
 
@@ -113,7 +117,8 @@ def envs_slice(batch: Rollout, start: int, stop: int) -> Rollout:
     cols = slice(start, stop)
     return Rollout(obs=batch.obs[:, cols], actions=batch.actions[:, cols], rewards=batch.rewards[:, cols],
                    terminated=batch.terminated[:, cols], done=batch.done[:, cols], valid=batch.valid[:, cols],
-                   steps=int(batch.valid[:, cols].sum()), episodes=EpisodeStats())
+                   steps=int(batch.valid[:, cols].sum()), episodes=EpisodeStats(), starts=batch.starts[:, cols],
+                   initial_state=batch.initial_state[cols])
 
 
 def update_config(optimizer: str):
@@ -135,11 +140,18 @@ class FixedBatch:
         return getattr(self.algorithm, name)
 
 
-def ppo_config():
+def ppo_config(*extra: str):
     # Two epochs of 4 minibatches of the 6 x 4 rollout, every PPO term taking part.
     return load_config(compose_config(*SMOKE, "algo=ppo", "parallel=sync", "parallel.workers=2", "env.num_envs=2",
                                       "algo.n_steps=6", "algo.batch_size=6", "algo.n_epochs=2", "algo.lr=0.01",
-                                      "algo.clip_range_vf=0.1", "algo.entropy_coef=0.01", "algo.max_grad_norm=0.3"))
+                                      "algo.clip_range_vf=0.1", "algo.entropy_coef=0.01", "algo.max_grad_norm=0.3",
+                                      *extra))
+
+
+# A recurrent PPO: each minibatch is one whole env column of the global rollout (6 rows = one
+# sequence), so in each a rank holds its column or none; separate actor and critic LSTMs of 4 units.
+RECURRENT = ("model.recurrent=lstm", "model.recurrent_hidden=4")
+RECURRENT_STATE = 16  # [actor h | actor c | critic h | critic c]
 
 
 def one_update(config, batch: Rollout, world) -> tuple[torch.Tensor, torch.Tensor]:
@@ -204,7 +216,8 @@ def pair(request, tmp_path_factory):
     # Normalization statistics too: every replica adds every rank's moments, so they stay identical.
     train_config = load_config(compose_config(*DA2C, "total_steps=1000", "env.num_envs=4", "model.normalize_obs=true",
                                               "algo.normalize_reward=true"))
-    configs = {**{name: update_config(name) for name in OPTIMIZERS}, "ppo": ppo_config()}
+    configs = {**{name: update_config(name) for name in OPTIMIZERS}, "ppo": ppo_config(),
+               "ppo_lstm": ppo_config(*RECURRENT)}
     meeting, _kept, on_failure = rendezvous(request.param)
     results = run_group(_pair_worker, meeting, train_config, str(run_dir), configs, make_rollout(),
                         on_failure=on_failure)
@@ -253,6 +266,24 @@ def test_two_ppo_workers_take_the_steps_of_one_process_on_the_concatenated_rollo
         grads, params = (torch.from_numpy(x) for x in pair[rank]["update"]["ppo"])
         torch.testing.assert_close(grads, grads_one, atol=1e-5, rtol=1e-4)  # the last step's averaged gradient
         torch.testing.assert_close(params, params_one, atol=1e-5, rtol=0)
+
+
+def test_two_recurrent_ppo_workers_take_the_steps_of_one_process_cut_by_global_env_columns(pair):
+    config = ppo_config(*RECURRENT)
+    batch = make_rollout()
+    grads_one, params_one = one_update(config, batch, LocalWorld())
+    seed_everything(config.seed)
+    policy = build_policy(config.model, OBS_SPACE, ACTION_SPACE)
+    assert policy.state_size == RECURRENT_STATE
+    assert (params_one - flat_params(policy)).abs().max() > 1e-3  # it learned
+    for rank in (0, 1):
+        grads, params = (torch.from_numpy(x) for x in pair[rank]["update"]["ppo_lstm"])
+        torch.testing.assert_close(grads, grads_one, atol=1e-5, rtol=1e-4)
+        torch.testing.assert_close(params, params_one, atol=1e-5, rtol=0)
+    # The sequences matter: another initial state gives another update.
+    other = envs_slice(batch, 0, 4)
+    other.initial_state = torch.zeros_like(batch.initial_state)
+    assert (one_update(config, other, LocalWorld())[1] - params_one).abs().max() > 1e-5
 
 
 def test_one_exchange_carries_gradients_steps_episodes_and_the_stop_flag(pair):

@@ -15,6 +15,7 @@ episode start.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import cast
 
 import torch
 from torch import Tensor, nn
@@ -117,7 +118,8 @@ class RecurrentCell(nn.Module):
     def weights(self) -> tuple[Tensor, Tensor, Tensor, Tensor]:
         """``(W_ih, W_hh, b_ih, b_hh)``, torch.nn.LSTMCell's / GRUCell's layout."""
         layer = self.layer
-        return layer.weight_ih_l0, layer.weight_hh_l0, layer.bias_ih_l0, layer.bias_hh_l0
+        return cast(tuple[Tensor, Tensor, Tensor, Tensor],  # nn.Module's attributes are typed Tensor | Module
+                    (layer.weight_ih_l0, layer.weight_hh_l0, layer.bias_ih_l0, layer.bias_hh_l0))
 
     def step(self, x: Tensor, state: Tensor) -> Tensor:
         """One step for a batch ``x`` ``[B, in_dim]`` from ``state`` ``[B, state_size]``: the new state."""

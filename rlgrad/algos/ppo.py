@@ -200,6 +200,7 @@ class PPO(ActorCritic):
                     adv = (adv - mean) / (std + 1e-8)
                 obs, starts, state = flat["obs"][local], None, None
                 if columns is not None:  # this rank's columns of the minibatch, as whole sequences
+                    assert batch.starts is not None and batch.initial_state is not None  # a recurrent rollout's
                     own = columns[(columns >= rank * N) & (columns < (rank + 1) * N)] - rank * N
                     obs, starts, state = batch.obs[:T, own], batch.starts[:T, own], batch.initial_state[own]
                 yield Minibatch(obs, flat["actions"][local], flat["old_log_probs"][local],

@@ -20,6 +20,12 @@ from rlgrad.recurrent import gru_cell, lstm_cell
 class StatefulCell(nn.Module):
     """The actor's recurrent layer, its weights as constants: ``(x, state) -> (h, new state)``."""
 
+    if TYPE_CHECKING:  # buffers, registered in __init__ (TorchScript cannot read postponed class annotations)
+        weight_ih: Tensor
+        weight_hh: Tensor
+        bias_ih: Tensor
+        bias_hh: Tensor
+
     def __init__(self, cell):
         super().__init__()
         for name, weight in zip(("weight_ih", "weight_hh", "bias_ih", "bias_hh"), cell.weights(), strict=True):

@@ -491,14 +491,20 @@ def test_sigint_stops_every_worker_and_saves(tmp_path, mode):
 
 
 # ---- launching ------------------------------------------------------------------------------------
-def test_torchrun_standalone_smoke_run(tmp_path):
+@pytest.mark.parametrize("run", [
+    ("algo=da2c",),
+    # A recurrent policy: the envs' states on every rank, minibatches of global env columns.
+    ("algo=ppo", "env=cartpole_novel", "parallel=sync", "parallel.workers=2", "algo.n_epochs=2",
+     "model.recurrent_hidden=16"),
+], ids=["da2c", "ppo-lstm"])
+def test_torchrun_standalone_smoke_run(tmp_path, run):
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     env.pop("HYDRA_FULL_ERROR", None)
     for name in ("RANK", "WORLD_SIZE", "LOCAL_RANK", "MASTER_ADDR", "MASTER_PORT"):
         env.pop(name, None)
     result = subprocess.run(
         [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc-per-node=2",
-         "-m", "rlgrad", "train", "algo=da2c", "experiment=smoke", "progress=none", "hydra.run.dir=run"],
+         "-m", "rlgrad", "train", *run, "experiment=smoke", "progress=none", "hydra.run.dir=run"],
         cwd=tmp_path, env={**env, "PYTHONPATH": str(ROOT)}, capture_output=True, text=True, timeout=120,
     )
     assert result.returncode == 0, result.stderr
@@ -508,7 +514,7 @@ def test_torchrun_standalone_smoke_run(tmp_path):
     assert (tmp_path / "run" / "metrics.csv").exists() and (tmp_path / "run" / ".hydra" / "config.yaml").exists()
     assert [p.name for p in tmp_path.iterdir()] == ["run"]  # rank 1 made no run directory
     # torch.distributed (gloo) and the shared memory of a local launch sum alike: the same run.
-    train(compose_config("algo=da2c", "experiment=smoke", "progress=none"), tmp_path / "local")
+    train(compose_config(*run, "experiment=smoke", "progress=none"), tmp_path / "local")
     for name in ("metrics.csv", "eval.csv", "episodes.csv"):
         assert learning_rows(tmp_path / "local" / name) == learning_rows(tmp_path / "run" / name), name
 

@@ -47,7 +47,7 @@ class EpisodeMemory:
 
     def __init__(self, policy, num_envs: int):
         self.policy = policy
-        self.state = policy.initial_state(num_envs) if getattr(policy, "recurrent", False) else None
+        self.state = policy.initial_state(num_envs) if policy.recurrent else None
         self.start = np.ones(num_envs, dtype=bool)  # the next observation is an episode's first
         self.pending = np.zeros(num_envs, dtype=bool)  # the next step is an autoreset row
 

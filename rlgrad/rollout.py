@@ -91,8 +91,7 @@ class Collector:
         self.fresh = True  # envs were just reset: episode-mode collection need not reset again
         self.reset_pending = np.zeros(self.num_envs, dtype=bool)
         self.episode_start = np.ones(self.num_envs, dtype=bool)  # self.obs is an episode's first
-        # A recurrent policy's state (a stand-in policy without the attribute acts feed-forward).
-        self.state = policy.initial_state(self.num_envs) if getattr(policy, "recurrent", False) else None
+        self.state = policy.initial_state(self.num_envs) if policy.recurrent else None  # the recurrent state
         self.episode_return = np.zeros(self.num_envs, dtype=np.float64)
         self.episode_length = np.zeros(self.num_envs, dtype=np.int64)
 

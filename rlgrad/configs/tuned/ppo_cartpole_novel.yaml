@@ -2,14 +2,18 @@
 # Recurrent PPO on CartPole without velocities, from rl-zoo's hyperparams/ppo_lstm.yml
 # CartPoleNoVel-v1: 8 envs x 32 steps, the whole 256-row rollout as one minibatch (8 whole env
 # sequences), 20 epochs, gamma 0.98, GAE 0.8, lr lin_0.001, clip_range lin_0.2, no entropy bonus,
-# 100k steps; an LSTM of 64 units for the actor and another for the critic (enable_critic_lstm),
-# the heads reading them directly (net_arch []), torch's default initialization (ortho_init False).
+# 100k steps. The policy of the zoo's published CartPoleNoVel-v1 agent: an LSTM of 64 units for the
+# actor and another for the critic (enable_critic_lstm), then one ReLU layer of 64 each
+# (net_arch pi=[64], vf=[64]), torch's default initialization (ortho_init False), observations
+# normalized (norm_obs, not norm_reward). With the heads directly on the LSTMs (net_arch [])
+# and raw observations it learned less (docs/recurrent.md has both).
 model:
   recurrent: lstm
   recurrent_hidden: 64
-  hidden: []
-  activation: relu   # the zoo's activation_fn: no layer uses it with hidden []
+  hidden: [64]
+  activation: relu
   init: default
+  normalize_obs: true
 algo:
   n_steps: 32
   batch_size: ${rlgrad.product:${algo.n_steps},${env.num_envs},${parallel.workers}}

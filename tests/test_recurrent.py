@@ -353,3 +353,30 @@ def test_the_novel_presets_are_recurrent_where_the_algorithm_can_be():
     assert (ppo.algo.n_steps, ppo.algo.batch_size, ppo.env.num_envs, ppo.total_steps) == (32, 256, 8, 100_000)
     assert load_config(compose_config("algo=ppo", "env=pendulum_novel")).model.recurrent == "lstm"
     assert load_config(compose_config("algo=reinforce", "env=cartpole_novel")).model.recurrent == "none"
+
+
+def test_rlgrad_eval_records_a_recurrent_policys_video(recurrent_run):
+    from rlgrad.commands.eval import evaluate_run
+
+    record = evaluate_run(recurrent_run, checkpoint="last", episodes=2, video=True)
+    assert len(record["returns"]) == 2 and record["video"] and "_return_" in record["video"]
+
+
+@pytest.mark.filterwarnings("ignore:`torch.jit.load` is deprecated:DeprecationWarning")
+def test_a_continuous_recurrent_policy_exports_with_its_state(tmp_path):
+    from rlgrad.commands.export import export_run
+    from rlgrad.run import train
+
+    run = tmp_path / "pendulum"
+    train(compose_config(*SMOKE, "algo=ppo", "env=pendulum_novel", "total_steps=300", "algo.n_steps=16",
+                         "algo.batch_size=16", "algo.n_epochs=1", "model.recurrent=gru", "model.recurrent_hidden=8"),
+          run)
+    for fmt in ("torchscript", "onnx"):  # each checked against the checkpoint over sequences as it is written
+        path = export_run(run, format=fmt, checkpoint="last", out=tmp_path / f"policy.{fmt}")
+        assert path.is_file()
+    loaded = torch.jit.load(str(tmp_path / "policy.torchscript"))
+    action, state = loaded(torch.zeros(3, 3), loaded.initial_state(3))
+    assert action.shape == (3, 1) and state.shape == (3, 8) and (action.abs() <= 2).all()
+    single, single_state = loaded(torch.zeros(3), loaded.initial_state(1)[0])  # one unbatched observation
+    torch.testing.assert_close(single, action[0])
+    assert single_state.shape == (8,)

@@ -4,6 +4,7 @@
 # with new noise every 4 steps, 100k steps. The zoo's minibatches of 64 rows cut its sequences;
 # rlgrad's hold whole env sequences, so 1024 rows (one env's sequence: 4 steps an epoch). An LSTM
 # of 64 units for the actor and one for the critic, then the 64-64 tanh trunks of algo=ppo.
+# Not yet a preset that learns: seed 100 ended at -935 after 100k steps (docs/recurrent.md).
 model:
   recurrent: lstm
   recurrent_hidden: 64

@@ -59,7 +59,8 @@ class PPOConfig(ActorCriticConfig):
     normalize_advantages: bool = key(True, "standardize the advantages over each minibatch's valid rows")
     n_epochs: int = key(10, "passes over the rollout per update")
     batch_size: int = key(64, "rows of the global rollout (n_steps x env.num_envs x workers) per minibatch; "
-                          "it must divide the rollout")
+                          "it must divide the rollout (with model.recurrent, whole env sequences: batch_size / "
+                          "n_steps of them, so a multiple of n_steps)")
     clip_range: float = key(0.2, "the probability ratio is clipped to [1 - clip_range, 1 + clip_range]")
     clip_range_schedule: str = key("constant", "constant | linear (from clip_range down to 0 at total_steps, "
                                    "the zoo's lin_<clip>)", choices=("constant", "linear"))

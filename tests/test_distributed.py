@@ -102,10 +102,14 @@ def make_rollout(T: int = 6, N: int = 4) -> Rollout:
     for env in (1, N // 2 + 1):  # second env of each half is truncated at t=3
         done[3, env] = True
         valid[4, env] = False
+    starts = torch.zeros(T + 1, N, dtype=torch.bool)  # a recurrent policy's: the row after each autoreset row
+    starts[1:] = ~valid
+    starts[0, N - 1] = True  # one env begins an episode with the rollout; the others go on with theirs
     return Rollout(
         obs=torch.randn(T + 1, N, 4, generator=g), actions=torch.randint(0, 2, (T, N), generator=g),
         rewards=torch.rand(T, N, generator=g), terminated=terminated, done=done, valid=valid,
-        steps=int(valid.sum()), episodes=EpisodeStats(),
+        steps=int(valid.sum()), episodes=EpisodeStats(), starts=starts,
+        initial_state=torch.randn(N, RECURRENT_STATE, generator=g),
     )
 
 
@@ -113,7 +117,8 @@ def envs_slice(batch: Rollout, start: int, stop: int) -> Rollout:
     cols = slice(start, stop)
     return Rollout(obs=batch.obs[:, cols], actions=batch.actions[:, cols], rewards=batch.rewards[:, cols],
                    terminated=batch.terminated[:, cols], done=batch.done[:, cols], valid=batch.valid[:, cols],
-                   steps=int(batch.valid[:, cols].sum()), episodes=EpisodeStats())
+                   steps=int(batch.valid[:, cols].sum()), episodes=EpisodeStats(), starts=batch.starts[:, cols],
+                   initial_state=batch.initial_state[cols])
 
 
 def update_config(optimizer: str):
@@ -122,11 +127,18 @@ def update_config(optimizer: str):
                                       "algo.entropy_coef=0.01", "algo.max_grad_norm=0.3"))
 
 
-def ppo_config():
+def ppo_config(*extra: str):
     # Two epochs of 4 minibatches of the 6 x 4 rollout, every PPO term taking part.
     return load_config(compose_config(*SMOKE, "algo=ppo", "parallel=sync", "parallel.workers=2", "env.num_envs=2",
                                       "algo.n_steps=6", "algo.batch_size=6", "algo.n_epochs=2", "algo.lr=0.01",
-                                      "algo.clip_range_vf=0.1", "algo.entropy_coef=0.01", "algo.max_grad_norm=0.3"))
+                                      "algo.clip_range_vf=0.1", "algo.entropy_coef=0.01", "algo.max_grad_norm=0.3",
+                                      *extra))
+
+
+# A recurrent PPO: each minibatch is one whole env column of the global rollout (6 rows = one
+# sequence), so in each a rank holds its column or none; separate actor and critic LSTMs of 4 units.
+RECURRENT = ("model.recurrent=lstm", "model.recurrent_hidden=4")
+RECURRENT_STATE = 16  # [actor h | actor c | critic h | critic c]
 
 
 def one_update(config, batch: Rollout, world) -> tuple[torch.Tensor, torch.Tensor]:
@@ -191,7 +203,8 @@ def pair(request, tmp_path_factory):
     # Normalization statistics too: every replica adds every rank's moments, so they stay identical.
     train_config = load_config(compose_config(*DA2C, "total_steps=1000", "env.num_envs=4", "model.normalize_obs=true",
                                               "algo.normalize_reward=true"))
-    configs = {**{name: update_config(name) for name in OPTIMIZERS}, "ppo": ppo_config()}
+    configs = {**{name: update_config(name) for name in OPTIMIZERS}, "ppo": ppo_config(),
+               "ppo_lstm": ppo_config(*RECURRENT)}
     meeting, _kept, on_failure = rendezvous(request.param)
     results = run_group(_pair_worker, meeting, train_config, str(run_dir), configs, make_rollout(),
                         on_failure=on_failure)
@@ -240,6 +253,24 @@ def test_two_ppo_workers_take_the_steps_of_one_process_on_the_concatenated_rollo
         grads, params = (torch.from_numpy(x) for x in pair[rank]["update"]["ppo"])
         torch.testing.assert_close(grads, grads_one, atol=1e-5, rtol=1e-4)  # the last step's averaged gradient
         torch.testing.assert_close(params, params_one, atol=1e-5, rtol=0)
+
+
+def test_two_recurrent_ppo_workers_take_the_steps_of_one_process_cut_by_global_env_columns(pair):
+    config = ppo_config(*RECURRENT)
+    batch = make_rollout()
+    grads_one, params_one = one_update(config, batch, LocalWorld())
+    seed_everything(config.seed)
+    policy = build_policy(config.model, OBS_SPACE, ACTION_SPACE)
+    assert policy.state_size == RECURRENT_STATE
+    assert (params_one - flat_params(policy)).abs().max() > 1e-3  # it learned
+    for rank in (0, 1):
+        grads, params = (torch.from_numpy(x) for x in pair[rank]["update"]["ppo_lstm"])
+        torch.testing.assert_close(grads, grads_one, atol=1e-5, rtol=1e-4)
+        torch.testing.assert_close(params, params_one, atol=1e-5, rtol=0)
+    # The sequences matter: another initial state gives another update.
+    other = envs_slice(batch, 0, 4)
+    other.initial_state = torch.zeros_like(batch.initial_state)
+    assert (one_update(config, other, LocalWorld())[1] - params_one).abs().max() > 1e-5
 
 
 def test_one_exchange_carries_gradients_steps_episodes_and_the_stop_flag(pair):
@@ -447,14 +478,20 @@ def test_sigint_stops_every_worker_and_saves(tmp_path, mode):
 
 
 # ---- launching ------------------------------------------------------------------------------------
-def test_torchrun_standalone_smoke_run(tmp_path):
+@pytest.mark.parametrize("run", [
+    ("algo=da2c",),
+    # A recurrent policy: the envs' states on every rank, minibatches of global env columns.
+    ("algo=ppo", "env=cartpole_novel", "parallel=sync", "parallel.workers=2", "algo.n_epochs=2",
+     "model.recurrent_hidden=16"),
+], ids=["da2c", "ppo-lstm"])
+def test_torchrun_standalone_smoke_run(tmp_path, run):
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     env.pop("HYDRA_FULL_ERROR", None)
     for name in ("RANK", "WORLD_SIZE", "LOCAL_RANK", "MASTER_ADDR", "MASTER_PORT"):
         env.pop(name, None)
     result = subprocess.run(
         [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc-per-node=2",
-         "-m", "rlgrad", "train", "algo=da2c", "experiment=smoke", "progress=none", "hydra.run.dir=run"],
+         "-m", "rlgrad", "train", *run, "experiment=smoke", "progress=none", "hydra.run.dir=run"],
         cwd=tmp_path, env={**env, "PYTHONPATH": str(ROOT)}, capture_output=True, text=True, timeout=120,
     )
     assert result.returncode == 0, result.stderr
@@ -464,7 +501,7 @@ def test_torchrun_standalone_smoke_run(tmp_path):
     assert (tmp_path / "run" / "metrics.csv").exists() and (tmp_path / "run" / ".hydra" / "config.yaml").exists()
     assert [p.name for p in tmp_path.iterdir()] == ["run"]  # rank 1 made no run directory
     # torch.distributed (gloo) and the shared memory of a local launch sum alike: the same run.
-    train(compose_config("algo=da2c", "experiment=smoke", "progress=none"), tmp_path / "local")
+    train(compose_config(*run, "experiment=smoke", "progress=none"), tmp_path / "local")
     for name in ("metrics.csv", "eval.csv", "episodes.csv"):
         assert learning_rows(tmp_path / "local" / name) == learning_rows(tmp_path / "run" / name), name
 

@@ -71,6 +71,7 @@ class EnvConfig:
 
 
 ACTIVATIONS = ("tanh", "relu", "leaky_relu", "elu", "gelu")  # rlgrad.policies maps each to its module
+RECURRENT = ("none", "lstm", "gru")  # model.recurrent (rlgrad.recurrent.KINDS, and none)
 
 
 @dataclass
@@ -104,10 +105,22 @@ class ModelConfig:
                               example="model.normalize_obs=true")
     obs_clip: float = key(10.0, "normalized observations are clipped to +-obs_clip",
                           example="model.normalize_obs=true model.obs_clip=5")
+    recurrent: str = key("none", "none | lstm | gru: a recurrent layer between the observation and the trunk, its "
+                         "state carried per env through the rollout and reset at every episode start "
+                         "(docs/recurrent.md; algo=a2c, nstep, da2c and ppo)", choices=RECURRENT,
+                         example="algo=ppo env=cartpole_novel model.recurrent=lstm")
+    recurrent_hidden: int = key(64, "units of the model.recurrent layer (the critic has its own with "
+                                "model.shared=false)", example="model.recurrent=gru model.recurrent_hidden=128")
 
     def check(self) -> None:
-        need(len(self.hidden) >= 1 and all(h >= 1 for h in self.hidden), "model.hidden", self.hidden,
-             "a non-empty list of positive widths, for example model.hidden=[64,64]")
+        if self.recurrent == "none":
+            need(len(self.hidden) >= 1 and all(h >= 1 for h in self.hidden), "model.hidden", self.hidden,
+                 "a non-empty list of positive widths, for example model.hidden=[64,64]")
+        else:  # the heads may read the recurrent layer's output directly (the zoo's net_arch [])
+            need(all(h >= 1 for h in self.hidden), "model.hidden", self.hidden,
+                 "a list of positive widths ([] with model.recurrent: the heads read the recurrent layer)")
+        need(self.recurrent_hidden >= 1, "model.recurrent_hidden", self.recurrent_hidden,
+             ">= 1 (for example model.recurrent_hidden=64)")
         need(all(h >= 1 for h in self.critic_hidden), "model.critic_hidden", self.critic_hidden,
              "a list of positive widths")
         need(self.obs_clip > 0, "model.obs_clip", self.obs_clip, "> 0")

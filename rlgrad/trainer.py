@@ -240,6 +240,8 @@ class Trainer:
         with SignalWatch() as signals:
             try:
                 self.learner.start()
+                if self.sinks is not None:  # the trackers start in the background, after the workers' fork
+                    self.sinks.start()
                 self.started, self.start_steps = time.monotonic(), self.counters.env_steps
                 while not self.budget.spent(self.counters.env_steps, self.counters.episodes):
                     stats = self.learner.update(at_step=self.counters.env_steps, stop=signals.received is not None,
@@ -263,6 +265,8 @@ class Trainer:
                 else:
                     if self.counters.last_eval_step != self.counters.env_steps and self.evaluate():
                         status = "solved"
+                if self.sinks is not None:  # a tracker that could not start fails a strict run here, summary and all
+                    self.sinks.ready()
             except TrainingFailed as exc:
                 status, error, failure = "failed", str(exc), exc
             except BaseException as exc:

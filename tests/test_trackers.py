@@ -1,16 +1,23 @@
 """MLflow and W&B sinks with the real libraries, offline: what they log, resume into the same
-tracker run without a step twice, and how a tracker that cannot start or is not installed fails."""
+tracker run without a step twice, and how a tracker that cannot start or is not installed fails.
+A tracker starts in the background while training goes on: a slow start holds nothing back."""
 
+import logging
+import multiprocessing
+import os
 import re
 import shutil
 import sys
+import threading
+import time
+import types
 from pathlib import Path
 
 import pytest
 import torch
 
-from conftest import SMOKE, compose_config, read_csv, run_cli, run_main, summary_of
-from rlgrad.errors import ConfigError, exit_code
+from conftest import SMOKE, compose_config, learning_rows, read_csv, run_cli, run_main, summary_of
+from rlgrad.errors import ConfigError, TrainingFailed, exit_code
 from rlgrad.sinks import eval_tags, scalar_tags
 from rlgrad.train import train
 
@@ -46,9 +53,10 @@ def resumed_copy(run_dir: Path, tmp_path: Path) -> Path:
 
 
 def noise(result) -> list[str]:
-    """The lines of a CLI run besides its own outcome lines: what a tracker printed."""
+    """The lines of a CLI run besides its own outcome lines: what a tracker printed. rlgrad's line
+    for a wait of seconds for a tracker's start (a checkpoint, the run's end) is rlgrad's own."""
     outcome = ("resuming ", "run directory:", "final evaluation return:", "best evaluation return:",
-               "tensorboard --logdir", "no metrics.csv")
+               "tensorboard --logdir", "no metrics.csv", "rlgrad: waiting for logger ")
     return [line for line in (result.stdout + result.stderr).splitlines() if not line.startswith(outcome)]
 
 
@@ -343,28 +351,275 @@ def test_a_tracker_that_is_not_installed_is_a_config_error(name, monkeypatch, tm
     assert not left  # no train.log handler left behind for the next run in the process
 
 
+def test_a_bare_directory_named_like_a_tracker_is_not_the_tracker(monkeypatch, tmp_path):
+    import rlgrad.sinks as sinks
+
+    (tmp_path / "rlgrad_tracker_nowhere").mkdir()  # importable as a namespace package, with nothing in it
+    monkeypatch.syspath_prepend(str(tmp_path))
+    with pytest.raises(ConfigError, match=r"pip install 'rlgrad\[rlgrad_tracker_nowhere\]'"):
+        sinks._require("rlgrad_tracker_nowhere")
+    sinks._require("json")  # found without importing anything
+
+
 def test_an_unknown_logger_is_refused():
     result = run_cli("train", "logger=[csv,mlflw]")
     assert result.returncode == 2 and "unknown logger 'mlflw'" in result.stderr
 
 
-def test_a_tracker_slow_to_start_says_so(monkeypatch, tmp_path, capsys):
-    import time
-    import types
+class FakeTracker:
+    """A tracker with no library: what it is sent, and how long its start takes (``delay``)."""
 
+    name, tracker = "mlflow", True
+    delay = 0.0
+    made: list = []
+
+    def __init__(self, config, run_dir, resume_step=None, saved=None):
+        time.sleep(self.delay)
+        self.calls: list = []
+        FakeTracker.made.append(self)
+
+    def log_row(self, row, at=None):
+        self.calls.append(("row", row["step"], at))
+
+    def log_eval(self, row, at=None):
+        self.calls.append(("eval", row["step"], at))
+
+    def log_episodes(self, rows):
+        self.calls.append(("episodes", rows[-1]["step"], None))
+
+    def finish(self, config, summary):
+        self.calls.append(("finish", summary["env_steps"], None))
+
+    def state(self):
+        return {"run_id": "fake"}
+
+    def close(self):
+        pass
+
+
+@pytest.fixture
+def fake_tracker(monkeypatch):
+    """``logger=[...,mlflow]`` builds a :class:`FakeTracker` (MLflow must be there to be chosen)."""
+    pytest.importorskip("mlflow")
     import rlgrad.sinks as sinks
 
-    class SlowTracker:
-        name, tracker = "mlflow", True
+    monkeypatch.setitem(sys.modules, "tests_fake_tracker", types.SimpleNamespace(FakeTracker=FakeTracker))
+    monkeypatch.setitem(sinks.TRACKERS, "mlflow", ("tests_fake_tracker", "FakeTracker"))
+    monkeypatch.setattr(FakeTracker, "made", [])
+    return monkeypatch
 
-        def __init__(self, *args):
-            time.sleep(0.5)
 
-    monkeypatch.setitem(sys.modules, "tests_slow_tracker", types.SimpleNamespace(SlowTracker=SlowTracker))
-    monkeypatch.setitem(sinks.TRACKERS, "mlflow", ("tests_slow_tracker", "SlowTracker"))
-    monkeypatch.setattr(sinks, "SLOW_START", 0.1)
-    assert isinstance(sinks._start_tracker("mlflow", None, tmp_path, None, {}, False), SlowTracker)
-    assert "rlgrad: logger mlflow is still starting" in capsys.readouterr().err
-    monkeypatch.setattr(sinks, "SLOW_START", 5.0)
-    sinks._start_tracker("mlflow", None, tmp_path, None, {}, False)
-    assert capsys.readouterr().err == ""  # a quick start says nothing
+def test_a_wait_for_a_tracker_still_starting_says_so(fake_tracker, tmp_path, capsys):
+    import rlgrad.sinks as sinks
+
+    fake_tracker.setattr(sinks, "SLOW_START", 0.1)
+    fake_tracker.setattr(FakeTracker, "delay", 0.5)
+    config = compose_config(*SMOKE, "logger=[csv,mlflow]")
+    waiting = sinks.build_sinks(config, tmp_path)
+    waiting.start()
+    waiting.ready()
+    out = capsys.readouterr().out.splitlines()
+    assert len(out) == 1 and out[0].startswith("rlgrad: waiting for logger mlflow to finish starting ("), out
+    waiting.close()
+    fake_tracker.setattr(sinks, "SLOW_START", 5.0)
+    quick = sinks.build_sinks(config, tmp_path / "quick")
+    quick.start()
+    quick.ready()
+    quick.close()
+    assert capsys.readouterr() == ("", "")  # a quick start says nothing
+
+
+# ---- the background start ------------------------------------------------------------------------
+def first_row_written(run_dir: Path, timeout: float = 30.0) -> bool:
+    """Whether metrics.csv gets a row within ``timeout`` s."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if (run_dir / "metrics.csv").exists() and read_csv(run_dir / "metrics.csv"):
+            return True
+        time.sleep(0.02)
+    return False
+
+
+def hold_start(monkeypatch, sink_class, fail: str | None = None) -> dict:
+    """``sink_class``'s start waits for the run's first metrics.csv row before it goes on (or raises
+    RuntimeError(``fail``)): a start that holds training back waits 30 s in vain. The record:
+    ``row_first`` (the row came while the tracker was starting), ``returned`` (time.time())."""
+    record: dict = {}
+    real = sink_class.__init__
+
+    def init(self, config, run_dir, *args):
+        record["row_first"] = first_row_written(Path(run_dir))
+        if fail:
+            raise RuntimeError(fail)
+        real(self, config, run_dir, *args)
+        record["returned"] = time.time()
+
+    monkeypatch.setattr(sink_class, "__init__", init)
+    return record
+
+
+# Rows every 100 steps, checkpoints (which wait for a tracker's run id) from step 300.
+HELD = (*SMOKE, "total_steps=600", "log_every_steps=100", "checkpoint.every_steps=300", "checkpoint.keep=5")
+
+
+def csv_points(run_dir: Path) -> dict[str, list[tuple[int, float]]]:
+    """{tag: [(step, value)]} of metrics.csv and eval.csv, as the sinks send them."""
+    tags: dict[str, list[tuple[int, float]]] = {}
+    for name, to_tags in (("metrics.csv", scalar_tags), ("eval.csv", eval_tags)):
+        for row in read_csv(run_dir / name):
+            numbers = {k: float(v) for k, v in row.items() if v != ""}
+            for tag, value in to_tags(numbers).items():
+                tags.setdefault(tag, []).append((int(numbers["step"]), value))
+    return tags
+
+
+def test_a_slow_mlflow_start_holds_training_back_no_more(mlflow_db, mlflow_env, tmp_path):
+    from mlflow.tracking import MlflowClient
+
+    from rlgrad.sinks.mlflow_sink import MlflowSink
+
+    held = hold_start(mlflow_env, MlflowSink)
+    run_dir = tmp_path / "run"
+    summary = train(compose_config(*HELD, "logger=[csv,mlflow]", f"mlflow.tracking_uri={mlflow_db}",
+                                   "mlflow.experiment=held"), run_dir)
+    assert held["row_first"]  # training logged while MLflow was starting
+    client = MlflowClient(tracking_uri=mlflow_db)
+    (run,) = client.search_runs([client.get_experiment_by_name("held").experiment_id])
+    logged = history(client, run.info.run_id)
+    expected = csv_points(run_dir)
+    # The rows that waited for the start arrived, every one at its step with its value.
+    assert {k: [s for s, _ in v] for k, v in logged.items() if k in expected} == {k: [s for s, _ in v]
+                                                                                for k, v in expected.items()}
+    for key, values in expected.items():
+        assert [v for _, v in logged[key]] == pytest.approx([v for _, v in values]), key
+    first = min(m.timestamp for m in client.get_metric_history(run.info.run_id, "charts/sps"))
+    assert first < held["returned"] * 1000  # stamped when it was logged, not when it was sent
+    for key in ("best_eval_return", "final_eval_return", "env_steps"):
+        assert logged[key] == [(summary["env_steps"], pytest.approx(summary[key]))]
+    checkpoints = sorted((run_dir / "checkpoints").glob("*.pt"))
+    assert len(checkpoints) >= 3  # best, step_300, step_600 / last
+    for path in checkpoints:  # each waited for the run id
+        assert torch.load(path, weights_only=False)["sinks"] == {"mlflow": {"run_id": run.info.run_id}}, path.name
+    assert run.info.status == "FINISHED"
+
+
+def test_a_slow_wandb_start_gets_the_rows_logged_meanwhile_in_order(wandb_home, tmp_path):
+    from rlgrad.sinks.wandb_sink import WandbSink
+
+    spy = WandbSpy(wandb_home)
+    held = hold_start(wandb_home, WandbSink)
+    run_dir = tmp_path / "run"
+    train(compose_config(*HELD, "logger=[csv,wandb]", "wandb.mode=offline"), run_dir)
+    assert held["row_first"]
+    (run,) = spy.runs
+    steps = [row["_step"] for row in run["history"]]
+    assert steps == sorted(steps)  # in order: W&B drops a step lower than one it has
+    assert wandb_points([run]) == points(run_dir)
+    sent = [int(line) for line in (run_dir / "wandb-steps.txt").read_text().split()]
+    assert sent == steps
+    assert saved_state(run_dir) == {"wandb": {"run_id": run["id"], "name": run["name"]}}
+
+
+def test_a_tracker_that_fails_to_start_during_training_is_one_warning(mlflow_env, tmp_path, caplog):
+    pytest.importorskip("mlflow")
+    from rlgrad.sinks.mlflow_sink import MlflowSink
+
+    held = hold_start(mlflow_env, MlflowSink, fail="no server")
+    run_dir = tmp_path / "run"
+    summary = train(compose_config(*HELD, "logger=[csv,mlflow]", f"mlflow.tracking_uri=sqlite:///{tmp_path}/m.db"),
+                    run_dir)
+    assert held["row_first"]
+    assert summary["status"] == "completed" and summary["env_steps"] >= 600
+    warnings = [r.getMessage() for r in caplog.records if r.levelname == "WARNING"]
+    assert warnings == ["logger mlflow could not start and is left out of this run (RuntimeError: no server); "
+                        "logger.strict=true makes this an error"]
+    steps = [int(r["step"]) for r in read_csv(run_dir / "metrics.csv")]
+    assert len(steps) == 6 and steps == sorted(steps) and steps[-1] == summary["env_steps"]  # every row
+    assert saved_state(run_dir) == {}  # as for a tracker that failed before training
+
+
+def test_a_tracker_that_fails_to_start_during_training_fails_a_strict_run(mlflow_env, tmp_path):
+    pytest.importorskip("mlflow")
+    from rlgrad.sinks.mlflow_sink import MlflowSink
+
+    held = hold_start(mlflow_env, MlflowSink, fail="no server")
+    run_dir = tmp_path / "run"
+    with pytest.raises(TrainingFailed) as caught:
+        train(compose_config(*HELD, "logger=[csv,mlflow]", "logger.strict=true",
+                             f"mlflow.tracking_uri=sqlite:///{tmp_path}/m.db"), run_dir)
+    assert held["row_first"]
+    message = str(caught.value)
+    assert message == "logger mlflow could not start (RuntimeError: no server); logger.strict=true"
+    summary = summary_of(run_dir)
+    assert summary["status"] == "failed" and summary["error"] == message  # the run stopped, and says why
+    assert summary["env_steps"] < 600 and not (run_dir / "checkpoints" / "last.pt").exists()
+    left = [h for name in ("rlgrad", "rlgrad.run") for h in logging.getLogger(name).handlers
+            if isinstance(h, logging.FileHandler)]
+    assert not left
+
+
+def test_training_is_the_same_with_a_tracker_starting_alongside(mlflow_db, mlflow_env, tmp_path):
+    from rlgrad.sinks.mlflow_sink import MlflowSink
+
+    real = MlflowSink.__init__
+
+    def late(self, *args):
+        time.sleep(1.0)  # while training runs beside it
+        real(self, *args)
+
+    mlflow_env.setattr(MlflowSink, "__init__", late)
+    runs = {}
+    for name, logger in (("csv", "logger=[csv]"), ("tracked", "logger=[csv,mlflow]")):
+        runs[name] = tmp_path / name
+        train(compose_config(*SMOKE, "total_steps=1000", "log_every_steps=100", logger,
+                             f"mlflow.tracking_uri={mlflow_db}"), runs[name])
+        assert torch.get_num_threads() == 1  # torch_threads: the training thread's, untouched
+    for csv_name in ("metrics.csv", "eval.csv", "episodes.csv"):
+        assert learning_rows(runs["csv"] / csv_name) == learning_rows(runs["tracked"] / csv_name), csv_name
+    plain, tracked = (torch.load(runs[n] / "checkpoints" / "last.pt", weights_only=False) for n in ("csv", "tracked"))
+    assert plain["rng"]["python"] == tracked["rng"]["python"]  # the start thread took no random number
+    assert all(torch.equal(plain["model"][k], tracked["model"][k]) for k in plain["model"])
+    assert list(tracked["sinks"]) == ["mlflow"]
+
+
+def test_a_fork_waits_for_a_tracker_still_starting():
+    from rlgrad.sinks import TrackerStart
+
+    release = threading.Event()
+    tracker = TrackerStart("mlflow", lambda: release.wait(10) and object())
+    tracker.begin()
+    threading.Timer(0.3, release.set).start()
+    child = multiprocessing.get_context("fork").Process(target=os._exit, args=(0,))
+    child.start()  # the fork waited for the start (a child must not hold a half-started tracker)
+    assert tracker.done.is_set() and tracker.error is None
+    child.join(timeout=30)
+    assert child.exitcode == 0
+
+
+def test_an_async_runs_trackers_start_once_its_workers_are_up(fake_tracker, tmp_path):
+    from rlgrad.parallel import hogwild
+
+    up = threading.Event()
+    real_start = hogwild.HogwildLearner.start
+
+    def start(self):
+        real_start(self)
+        up.set()
+
+    workers_up_at_start = []
+    real_init = FakeTracker.__init__
+
+    def init(self, *args):
+        workers_up_at_start.append(up.is_set())
+        real_init(self, *args)
+
+    fake_tracker.setattr(hogwild.HogwildLearner, "start", start)
+    fake_tracker.setattr(FakeTracker, "__init__", init)
+    summary = train(compose_config(*SMOKE, "parallel=async", "total_steps=400", "eval.every_steps=0",
+                                   "checkpoint.every_steps=0", "logger=[csv,mlflow]"), tmp_path / "run")
+    assert summary["status"] == "completed"
+    assert workers_up_at_start == [True]  # the start thread came after the workers' fork
+    (tracker,) = FakeTracker.made
+    rows = [int(r["step"]) for r in read_csv(tmp_path / "run" / "metrics.csv")]
+    assert [step for kind, step, _ in tracker.calls if kind == "row"] == rows
+    assert tracker.calls[-1][0] == "finish"

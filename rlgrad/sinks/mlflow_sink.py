@@ -152,20 +152,21 @@ class MlflowSink:
         if changed:
             self.client.log_batch(run_id, tags=changed)
 
-    def _log(self, values: dict[str, float], step: int) -> None:
+    def _log(self, values: dict[str, float], step: int, at: float | None = None) -> None:
         from mlflow.entities import Metric
 
-        now = int(time.time() * 1000)
+        now = int((time.time() if at is None else at) * 1000)
         metrics = [Metric(key, float(value), now, step) for key, value in values.items()
                    if step > self.last_steps.get(key, -1)]
         if metrics:
             self.client.log_batch(self.run_id, metrics=metrics)
 
-    def log_row(self, row: dict) -> None:
-        self._log(scalar_tags(row), int(row["step"]))
+    def log_row(self, row: dict, at: float | None = None) -> None:
+        """``at``: when the row was logged (a row that waited for the start), else now."""
+        self._log(scalar_tags(row), int(row["step"]), at)
 
-    def log_eval(self, row: dict) -> None:
-        self._log(eval_tags(row), int(row["step"]))
+    def log_eval(self, row: dict, at: float | None = None) -> None:
+        self._log(eval_tags(row), int(row["step"]), at)
 
     def log_episodes(self, rows: list[dict]) -> None:
         """Not sent: thousands of points per run, one request each batch; episodes.csv has them and

@@ -120,10 +120,12 @@ class WandbSink:
                 with self.steps_file.open("a") as record:
                     record.write(f"{step}\n")
 
-    def log_row(self, row: dict) -> None:
+    def log_row(self, row: dict, at: float | None = None) -> None:
+        """``at`` (when a row that waited for the start was logged) is not W&B's to take: its
+        public API stamps a point when it is sent."""
         self._log(scalar_tags(row), int(row["step"]))
 
-    def log_eval(self, row: dict) -> None:
+    def log_eval(self, row: dict, at: float | None = None) -> None:
         self._log(eval_tags(row), int(row["step"]))
 
     def log_episodes(self, rows: list[dict]) -> None:

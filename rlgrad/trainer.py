@@ -206,11 +206,15 @@ class Trainer:
         self.pending = UpdateStats.from_dict(payload["pending"])
         self.saved_sinks = payload.get("sinks") or {}
 
+    def elapsed(self) -> float:
+        """Seconds this process has trained; a wait for a tracker's start is not training."""
+        return time.monotonic() - self.started - (self.sinks.waited if self.sinks is not None else 0.0)
+
     def wall_seconds(self) -> float:
-        return self.counters.wall_seconds + (time.monotonic() - self.started)
+        return self.counters.wall_seconds + self.elapsed()
 
     def sps(self) -> float:
-        elapsed = time.monotonic() - self.started
+        elapsed = self.elapsed()
         return (self.counters.env_steps - self.start_steps) / elapsed if elapsed > 0 else 0.0
 
     # ---- loop --------------------------------------------------------------------------------

@@ -596,6 +596,17 @@ def test_a_fork_waits_for_a_tracker_still_starting():
     assert child.exitcode == 0
 
 
+def test_the_wait_for_a_tracker_to_start_is_not_training_time(fake_tracker, tmp_path):
+    fake_tracker.setattr(FakeTracker, "delay", 3.0)  # longer than the training
+    summary = train(compose_config(*SMOKE, "total_steps=200", "log_every_steps=100", "eval.every_steps=0",
+                                   "checkpoint.every_steps=0", "logger=[csv,mlflow]"), tmp_path / "run")
+    (tracker,) = FakeTracker.made
+    assert [step for kind, step, _ in tracker.calls if kind == "row"] == [
+        int(r["step"]) for r in read_csv(tmp_path / "run" / "metrics.csv")]
+    assert summary["wall_seconds"] < 2.5  # the seconds the run's end waited for the tracker are not counted
+    assert summary["sps"] > 200 / 2.5
+
+
 def test_an_async_runs_trackers_start_once_its_workers_are_up(fake_tracker, tmp_path):
     from rlgrad.parallel import hogwild
 

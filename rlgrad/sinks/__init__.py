@@ -72,6 +72,7 @@ class Sinks:
         self.strict = strict
         self.starting = list(starting or [])
         self.begun = False
+        self.waited = 0.0  # s the run has waited for trackers to start: not training time
 
     def start(self) -> None:
         """Begin the trackers' start in the background (once; the trainer calls it when the run's
@@ -93,8 +94,10 @@ class Sinks:
         if wait:
             self.start()
         for tracker in list(self.starting):
-            if wait:
+            if wait and not tracker.done.is_set():
+                waiting = time.monotonic()
                 tracker.wait()
+                self.waited += time.monotonic() - waiting
             elif not tracker.done.is_set():
                 continue
             self.starting.remove(tracker)

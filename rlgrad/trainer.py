@@ -117,11 +117,15 @@ class Trainer:
         self.pending = UpdateStats.from_dict(payload["pending"])
         self.saved_sinks = payload.get("sinks") or {}
 
+    def elapsed(self) -> float:
+        """Seconds this process has trained; a wait for a tracker's start is not training."""
+        return time.monotonic() - self.started - (self.sinks.waited if self.sinks is not None else 0.0)
+
     def wall_seconds(self) -> float:
-        return self.counters.wall_seconds + (time.monotonic() - self.started)
+        return self.counters.wall_seconds + self.elapsed()
 
     def sps(self) -> float:
-        elapsed = time.monotonic() - self.started
+        elapsed = self.elapsed()
         return (self.counters.env_steps - self.start_steps) / elapsed if elapsed > 0 else 0.0
 
     # ---- loop --------------------------------------------------------------------------------
@@ -151,6 +155,8 @@ class Trainer:
         with SignalWatch() as signals:
             try:
                 self.learner.start()
+                if self.sinks is not None:  # the trackers start in the background, after the workers' fork
+                    self.sinks.start()
                 self.started, self.start_steps = time.monotonic(), self.counters.env_steps
                 while not self.budget.spent(self.counters.env_steps, self.counters.episodes):
                     stats = self.learner.update(at_step=self.counters.env_steps, stop=signals.received is not None,
@@ -174,6 +180,8 @@ class Trainer:
                 else:
                     if self.counters.last_eval_step != self.counters.env_steps and self.evaluate():
                         status = "solved"
+                if self.sinks is not None:  # a tracker that could not start fails a strict run here, summary and all
+                    self.sinks.ready()
             except TrainingFailed as exc:
                 status, error, failure = "failed", str(exc), exc
             except BaseException as exc:

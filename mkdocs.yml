@@ -54,6 +54,7 @@ nav:
       - concepts/errors.md
   - Algorithms:
       - algorithms/index.md   # the hook lists every page of docs/algorithms/ here
+  - Recurrent policies: recurrent.md
   - Environments and presets: environments.md
   - Evaluate, report, export: commands.md
   - Tracking and sweeps:

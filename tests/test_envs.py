@@ -128,6 +128,7 @@ class FixedActions:
     """A policy that plays a given action sequence."""
 
     sde_sample_freq = -1  # no gSDE
+    recurrent = False  # no state to carry
 
     def __init__(self, actions: np.ndarray):
         self.actions, self.t = torch.as_tensor(actions), 0

@@ -9,6 +9,8 @@ import sys
 import time
 from pathlib import Path
 
+import gymnasium as gym
+import numpy as np
 import pytest
 
 from rlgrad.config.compose import compose_config
@@ -103,3 +105,24 @@ class FixedBatch:
 
     def __getattr__(self, name):  # minibatches, losses, statistics...: the algorithm's own
         return getattr(self.algorithm, name)
+
+
+class CountingEnv(gym.Env):
+    """obs = [10 * episode + t] (t = 0: an episode's first observation); reward t + 1; terminates after 3
+    steps (or is cut by a time limit)."""
+
+    observation_space = gym.spaces.Box(-1e6, 1e6, (1,), dtype=np.float32)
+    action_space = gym.spaces.Discrete(2)
+
+    def __init__(self, length: int = 3):
+        self.length, self.episode, self.t = length, -1, 0
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self.episode, self.t = self.episode + 1, 0
+        return np.array([10.0 * self.episode], dtype=np.float32), {}
+
+    def step(self, action):
+        self.t += 1
+        obs = np.array([10.0 * self.episode + self.t], dtype=np.float32)
+        return obs, float(self.t), self.t >= self.length, False, {}

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import torch
 
-from conftest import SMOKE, compose_config
+from conftest import SMOKE, CountingEnv, compose_config
 from rlgrad.algos import make_algorithm
 from rlgrad.build import Agent, build_optimizer, build_policy, seed_everything
 from rlgrad.config.schema import EnvConfig, ModelConfig
@@ -52,25 +52,6 @@ def test_the_cells_are_torchs_and_a_replay_is_the_steps_with_their_resets(kind):
 
 
 # ---- the state at episode starts ---------------------------------------------------------------------
-class CountingEnv(gym.Env):
-    """obs = [10 * episode + t]: t = 0 is an episode's first observation; it terminates after 3 steps."""
-
-    observation_space = gym.spaces.Box(-1e6, 1e6, (1,), dtype=np.float32)
-    action_space = gym.spaces.Discrete(2)
-
-    def __init__(self, length: int = 3):
-        self.length, self.episode, self.t = length, -1, 0
-
-    def reset(self, *, seed=None, options=None):
-        super().reset(seed=seed)
-        self.episode, self.t = self.episode + 1, 0
-        return np.array([10.0 * self.episode], dtype=np.float32), {}
-
-    def step(self, action):
-        self.t += 1
-        return np.array([10.0 * self.episode + self.t], dtype=np.float32), 0.5, self.t >= self.length, False, {}
-
-
 class VaryingEnv(CountingEnv):
     """CountingEnv whose episodes last 2, 3 or 4 steps, by the seed of its first reset: in a batched
     evaluation the envs that finish first step on through autoreset rows into new episodes."""

@@ -4,32 +4,12 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-from conftest import compose_config
+from conftest import CountingEnv, compose_config
 from rlgrad.config.schema import ModelConfig
 from rlgrad.envs.actions import EnvActions
 from rlgrad.policies import PolicyNetwork
 from rlgrad.rollout import Collector
 from rlgrad.run import train
-
-
-class CountingEnv(gym.Env):
-    """obs = [10 * episode + t]; reward t + 1; terminates after 3 steps (or is cut by a time limit)."""
-
-    observation_space = gym.spaces.Box(-1e6, 1e6, (1,), dtype=np.float32)
-    action_space = gym.spaces.Discrete(2)
-
-    def __init__(self, length: int = 3):
-        self.length, self.episode, self.t = length, -1, 0
-
-    def reset(self, *, seed=None, options=None):
-        super().reset(seed=seed)
-        self.episode, self.t = self.episode + 1, 0
-        return np.array([10.0 * self.episode], dtype=np.float32), {}
-
-    def step(self, action):
-        self.t += 1
-        obs = np.array([10.0 * self.episode + self.t], dtype=np.float32)
-        return obs, float(self.t), self.t >= self.length, False, {}
 
 
 def collector_for(env_fn, num_envs=1):

@@ -138,7 +138,10 @@ def build_agent(config: TrainConfig, rank: int = 0, device: torch.device | None 
         if policy is None:
             policy = build_policy(config.model, envs.single_observation_space, envs.single_action_space,
                                   config.algo).to(device)
-        collector = Collector(envs, policy, env_seed(config.seed, rank, config.env.num_envs), device)
+        atari = config.env.atari
+        collector = Collector(envs, policy, env_seed(config.seed, rank, config.env.num_envs), device,
+                              clip_reward=atari.preprocess and atari.clip_reward,
+                              terminal_on_life_loss=atari.preprocess and atari.terminal_on_life_loss)
         algorithm = make_algorithm(config.algo, policy, collector, config)
     except BaseException:
         envs.close()

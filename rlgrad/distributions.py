@@ -153,16 +153,3 @@ def make_action_head(action_space: gym.Space, in_dim: int, log_std_init: float =
         f"unsupported action space {action_space}: rlgrad handles Discrete and 1-D Box actions; "
         "pick another env (env.id=...)"
     )
-
-
-def check_observation_space(space: gym.Space) -> int:
-    """Flat Box observations only; returns the observation size."""
-    if isinstance(space, gym.spaces.Box) and len(space.shape) == 1:
-        return int(space.shape[0])
-    if isinstance(space, gym.spaces.Box):
-        shown = f"Box(shape={space.shape}, {space.dtype})"  # its bounds would fill the screen
-        hint = "flatten it with 'env.wrappers=[FlattenObservation]' (after a FrameStackObservation, say)"
-    else:  # Discrete, Dict, Tuple, MultiDiscrete...: FlattenObservation one-hot encodes / concatenates them
-        shown = " ".join(str(space).split())
-        hint = "train on it with 'env.wrappers=[FlattenObservation]' (a one-hot / concatenated Box)"
-    raise ConfigError(f"unsupported observation space {shown}: rlgrad handles flat 1-D Box observations; {hint}")

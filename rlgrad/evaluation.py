@@ -14,6 +14,7 @@ import numpy as np
 import torch
 
 from rlgrad.config.schema import EnvConfig
+from rlgrad.encoders import as_observation, stored_dtype
 from rlgrad.envs import make_vec_env
 from rlgrad.envs.actions import EnvActions
 
@@ -71,6 +72,7 @@ class Evaluator:
         self.envs = make_vec_env(env_cfg, self.num_envs)
         self.device = device
         self.env_actions = EnvActions(self.envs.single_action_space)
+        self.obs_dtype = stored_dtype(self.envs.single_observation_space)
 
     def evaluate(self, policy, deterministic: bool, seed: int) -> EvalResult:
         """``episodes`` episodes of ``policy``; envs ``i`` of the first round are reset with ``seed + i``."""
@@ -89,7 +91,7 @@ class Evaluator:
                 # gSDE's noise weights, held for the episode as in training (sampled evaluation only).
                 exploration = None if deterministic else policy.exploration_noise(self.num_envs, generator)
                 while active.any():
-                    actions = memory.act(torch.as_tensor(obs, dtype=torch.float32, device=self.device), deterministic,
+                    actions = memory.act(as_observation(obs, self.obs_dtype, self.device), deterministic,
                                          generator, exploration)
                     obs, reward, terminated, truncated, _ = self.envs.step(self.env_actions(actions))
                     memory.stepped(terminated | truncated)

@@ -7,6 +7,10 @@ One class covers the three shapes the configs name:
   critic's gradient at the trunk (the book's dotted line).
 - ``model=actor_critic model.shared=false``: separate actor and critic networks.
 
+``model.encoder=cnn`` (:mod:`rlgrad.encoders`, chosen for image observations) reads the frames
+first: the trunk (or the recurrent layer) takes its features; with ``model.shared=false`` the
+critic has an encoder of its own.
+
 ``model.recurrent=lstm|gru`` puts a recurrent layer (:mod:`rlgrad.recurrent`) before the trunk; its
 per-env state goes in and out of :meth:`PolicyNetwork.act_with_state`, and an update replays a
 rollout's sequences with :meth:`PolicyNetwork.evaluate_sequences`.
@@ -26,7 +30,9 @@ from torch import Tensor, nn
 from torch.nn import functional as F
 
 from rlgrad.config.schema import ModelConfig
-from rlgrad.distributions import CategoricalHead, StateDependentGaussianHead, check_observation_space, make_action_head
+from rlgrad.distributions import CategoricalHead, StateDependentGaussianHead, make_action_head
+from rlgrad.encoders import ConvEncoder, make_encoder, stored_dtype
+from rlgrad.errors import ConfigError
 from rlgrad.normalization import RunningNorm
 from rlgrad.recurrent import RecurrentCell, reset_where
 
@@ -67,12 +73,24 @@ class PolicyNetwork(nn.Module):
     def __init__(self, observation_space: gym.Space, action_space: gym.Space, cfg: ModelConfig,
                  reward_clip: float | None = None):
         super().__init__()
-        obs_dim = check_observation_space(observation_space)
+        self.has_critic = cfg.critic
+        self.shared = cfg.shared or not cfg.critic
+        # The actor's CNN (the critic's too when shared); None: a vector observation, read as it is.
+        self.encoder: ConvEncoder | None = make_encoder(observation_space, cfg.encoder, dict(cfg.encoder_kwargs))
+        self.critic_encoder: ConvEncoder | None = None
+        if self.encoder is not None and cfg.normalize_obs:
+            raise ConfigError("model.normalize_obs=true standardizes vector observations; image frames are scaled to "
+                              "[0, 1] inside the CNN: drop model.normalize_obs")
+        if self.encoder is not None and self.has_critic and not self.shared:
+            self.critic_encoder = make_encoder(observation_space, cfg.encoder, dict(cfg.encoder_kwargs))
+        if self.encoder is None and not cfg.hidden and cfg.recurrent == "none":
+            raise ConfigError("model.hidden=[] leaves a vector observation no layer to learn features: give the trunk "
+                              "widths, for example model.hidden=[64,64]")
+        obs_dim = self.encoder.features if self.encoder is not None else int(observation_space.shape[0])
+        self.obs_dtype = stored_dtype(observation_space)  # how the collector stores them: uint8 frames stay bytes
         self.obs_norm = RunningNorm(obs_dim, cfg.obs_clip) if cfg.normalize_obs else None
         self.return_norm = RunningNorm((), reward_clip) if reward_clip is not None else None
-        self.has_critic = cfg.critic
         self.sde_sample_freq = cfg.sde_sample_freq if cfg.sde else -1
-        self.shared = cfg.shared or not cfg.critic
         self.detach_critic = cfg.detach_critic
         self.squash_value = cfg.critic_activation == "tanh"
 
@@ -111,7 +129,7 @@ class PolicyNetwork(nn.Module):
         # CleanRL / SB3 defaults: sqrt(2) in the trunk, a near-uniform initial policy, unit critic.
         # (Only nn.Linear layers: a recurrent cell keeps torch's initialization, as in SB3.)
         for module in self.modules():
-            if isinstance(module, nn.Linear):
+            if isinstance(module, nn.Linear | nn.Conv2d):
                 nn.init.orthogonal_(module.weight, gain=math.sqrt(2))
                 nn.init.zeros_(module.bias)
         # make_action_head returns a CategoricalHead or a Gaussian head, whose mean is an nn.Linear
@@ -121,7 +139,15 @@ class PolicyNetwork(nn.Module):
             nn.init.orthogonal_(cast(nn.Linear, self.critic[-1]).weight, gain=1.0)
 
     def _observe(self, obs: Tensor) -> Tensor:
+        """The actor's input from raw observations: the CNN's features, or the (normalized) vector."""
+        if self.encoder is not None:
+            return self.encoder(obs)
         return obs if self.obs_norm is None else self.obs_norm.normalize(obs)
+
+    def _critic_input(self, raw: Tensor, observed: Tensor) -> Tensor:
+        """What a critic of its own (``model.shared=false``) reads: its own CNN's features of the
+        raw frames, else the actor's input (``observed``, a vector)."""
+        return observed if self.critic_encoder is None else self.critic_encoder(raw)
 
     def _value(self, critic_input: Tensor, actor_features: Tensor | None) -> Tensor:
         """V from the critic's input (the observation, or its own recurrent layer's output) or
@@ -139,19 +165,19 @@ class PolicyNetwork(nn.Module):
         the policy normalizes them itself when ``model.normalize_obs``. Feed-forward policies only
         (a recurrent one needs its state: :meth:`act_with_state`, :meth:`evaluate_sequences`)."""
         self._feed_forward_only("forward")
-        obs = self._observe(obs)
-        features = run_mlp(self.trunk, obs)
+        observed = self._observe(obs)
+        features = run_mlp(self.trunk, observed)
         dist = self.actor.forward(features)
-        value = self._value(obs, features) if self.has_critic else None
+        value = self._value(self._critic_input(obs, observed), features) if self.has_critic else None
         return dist, value
 
     def evaluate_rollout(self, obs: Tensor, acting_rows: int):
         """One forward for an update: ``(distribution of obs[:acting_rows], values of every obs)``,
         the last rows being the observations an actor-critic bootstraps from."""
         self._feed_forward_only("evaluate_rollout")
-        obs = self._observe(obs)
-        features = run_mlp(self.trunk, obs)
-        return self.actor.forward(features[:acting_rows]), self._value(obs, features)
+        observed = self._observe(obs)
+        features = run_mlp(self.trunk, observed)
+        return self.actor.forward(features[:acting_rows]), self._value(self._critic_input(obs, observed), features)
 
     def _feed_forward_only(self, method: str) -> None:
         if self.recurrent:
@@ -172,11 +198,11 @@ class PolicyNetwork(nn.Module):
         true begin an episode and read the initial state instead. The critic's own layer steps
         too: its state must be known where the next rollout starts."""
         assert self.memory is not None  # a recurrent policy
-        obs = self._observe(obs)
+        observed = self._observe(obs)
         actor_state, critic_state = self._split(reset_where(state, starts))
-        actor_state = self.memory.step(obs, actor_state)
+        actor_state = self.memory.step(observed, actor_state)
         if self.critic_memory is not None:
-            critic_state = self.critic_memory.step(obs, critic_state)
+            critic_state = self.critic_memory.step(self._critic_input(obs, observed), critic_state)
         dist = self.actor.forward(run_mlp(self.trunk, self.memory.output(actor_state)))
         action = dist.mode() if deterministic else (
             dist.sample(generator) if exploration is None else dist.perturb(exploration))
@@ -190,7 +216,7 @@ class PolicyNetwork(nn.Module):
         ``acting_steps x B`` rows and the values of all ``L x B`` rows (row ``t * B + b``), or None."""
         assert self.memory is not None  # a recurrent policy
         batch = obs.shape[1]
-        obs = self._observe(obs)
+        raw, obs = obs, self._observe(obs)
         actor_state, critic_state = self._split(state.detach())
         actor_out = self.memory.replay(obs, starts, actor_state)
         features = run_mlp(self.trunk, actor_out.flatten(0, 1))
@@ -199,7 +225,7 @@ class PolicyNetwork(nn.Module):
             return dist, None
         critic_in = features
         if self.critic_memory is not None:
-            critic_in = self.critic_memory.replay(obs, starts, critic_state).flatten(0, 1)
+            critic_in = self.critic_memory.replay(self._critic_input(raw, obs), starts, critic_state).flatten(0, 1)
         return dist, self._value(critic_in, features)
 
     def act(self, obs: Tensor, deterministic: bool = False, generator: torch.Generator | None = None,
@@ -223,6 +249,8 @@ class PolicyNetwork(nn.Module):
         if not self.has_critic:
             raise RuntimeError("this policy has no critic (model.critic=false)")
         self._feed_forward_only("predict_values")
-        obs = self._observe(obs)
-        return self._value(obs, run_mlp(self.trunk, obs) if self.critic_trunk is None else None)
+        if self.critic_trunk is None:  # the shared trunk's features
+            return self._value(obs, run_mlp(self.trunk, self._observe(obs)))
+        critic_in = self.critic_encoder(obs) if self.critic_encoder is not None else self._observe(obs)
+        return self._value(critic_in, None)
 

@@ -30,8 +30,20 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from rlgrad.encoders import as_observation, stored_dtype
 from rlgrad.envs.actions import EnvActions
 from rlgrad.policies import PolicyNetwork
+
+
+def life_lost(lives_before: np.ndarray | None, lives: np.ndarray | None, done: np.ndarray) -> np.ndarray:
+    """Where a step lost a life without ending the game (``env.atari.terminal_on_life_loss``).
+
+    >>> life_lost(np.array([3, 3, 1]), np.array([2, 3, 0]), np.array([False, False, True])).tolist()
+    [True, False, False]
+    """
+    if lives_before is None or lives is None:
+        return np.zeros_like(done, dtype=bool)
+    return (np.asarray(lives) < np.asarray(lives_before)) & ~done
 
 
 @dataclass
@@ -44,7 +56,7 @@ class EpisodeStats:
 
 @dataclass
 class Rollout:
-    obs: Tensor  # [T + 1, N, obs_dim]; obs[T] is the observation to bootstrap from
+    obs: Tensor  # [T + 1, N, *obs_shape] (uint8 for image frames); obs[T] is the observation to bootstrap from
     actions: Tensor  # [T, N] (discrete) or [T, N, act_dim]
     rewards: Tensor  # [T, N]
     terminated: Tensor  # [T, N] bool
@@ -79,13 +91,21 @@ class EpisodeBatch:
 class Collector:
     """Steps a vector env with a policy, remembering where each env is between collections."""
 
-    def __init__(self, envs: gym.vector.VectorEnv, policy: PolicyNetwork, seed: int, device: torch.device):
+    def __init__(self, envs: gym.vector.VectorEnv, policy: PolicyNetwork, seed: int, device: torch.device,
+                 clip_reward: bool = False, terminal_on_life_loss: bool = False):
+        """``clip_reward``: learn from each reward's sign; ``terminal_on_life_loss``: a life lost
+        (``info["lives"]`` dropping) ends the episode for learning. Neither touches the logged
+        returns and lengths, which are always the env's own episodes (``env.atari``)."""
         self.envs = envs
+        self.clip_reward = clip_reward
+        self.terminal_on_life_loss = terminal_on_life_loss
+        self.lives: np.ndarray | None = None  # each env's lives after the last step (None: not known yet)
         self.policy = policy
         self.device = device
         self.num_envs = envs.num_envs
         self.discrete = isinstance(envs.single_action_space, gym.spaces.Discrete)
         self.env_actions = EnvActions(envs.single_action_space)
+        self.obs_dtype = stored_dtype(envs.single_observation_space)  # uint8 frames stay bytes in the rollout
         obs, _ = envs.reset(seed=seed)
         self.obs = self._to_tensor(obs)
         self.fresh = True  # envs were just reset: episode-mode collection need not reset again
@@ -104,6 +124,7 @@ class Collector:
             "fresh": self.fresh,
             "episode_start": torch.from_numpy(self.episode_start.copy()),
             "state": None if self.state is None else self.state.cpu().clone(),
+            "lives": None if self.lives is None else torch.from_numpy(self.lives.copy()),
         }
 
     def load_state_dict(self, state: dict, env_restored: bool) -> None:
@@ -118,6 +139,8 @@ class Collector:
                 self.episode_start = state["episode_start"].numpy().copy()
             if self.state is not None and state.get("state") is not None:  # the episodes in progress go on
                 self.state = state["state"].to(self.device)
+            if state.get("lives") is not None:
+                self.lives = state["lives"].numpy().copy()
         else:
             obs, _ = self.envs.reset()
             self.obs = self._to_tensor(obs)
@@ -126,27 +149,38 @@ class Collector:
             self.episode_length[:] = 0
             self.fresh = True
             self.episode_start[:] = True
+            self.lives = None
             if self.state is not None:
                 self.state = self.policy.initial_state(self.num_envs)
 
     def _to_tensor(self, obs: np.ndarray) -> Tensor:
-        # A copy: some vector envs reuse their observation buffer between steps.
-        return torch.tensor(obs, dtype=torch.float32, device=self.device)
+        return as_observation(obs, self.obs_dtype, self.device)
 
     def _env_step(self, actions: Tensor, obs_out: Tensor | None = None):
-        """Step the envs; the next observation is copied into ``obs_out`` when given."""
-        next_obs, reward, terminated, truncated, _ = self.envs.step(self.env_actions(actions))
+        """Step the envs; the next observation is copied into ``obs_out`` when given. Returns the raw
+        reward, terminated, done (terminated | truncated) and where a life was lost."""
+        next_obs, reward, terminated, truncated, info = self.envs.step(self.env_actions(actions))
         if obs_out is None:
             self.obs = self._to_tensor(next_obs)
         else:
             obs_out.copy_(torch.from_numpy(next_obs))
             self.obs = obs_out
-        return reward, terminated, terminated | truncated
+        done = terminated | truncated
+        lost = None
+        if self.terminal_on_life_loss:
+            lives = info.get("lives")
+            lost = life_lost(self.lives, lives, done)
+            self.lives = None if lives is None else np.asarray(lives).copy()
+        return reward, terminated, done, lost
+
+    def learning_reward(self, reward: np.ndarray) -> np.ndarray:
+        """What the update learns from: the reward, or its sign with ``clip_reward``."""
+        return np.sign(reward) if self.clip_reward else reward
 
     def collect(self, n_steps: int) -> Rollout:
         """``n_steps`` vector steps into fresh ``[T, N]`` tensors (A2C / n-step)."""
         T, N = n_steps, self.num_envs
-        obs = torch.empty((T + 1, N) + self.obs.shape[1:], dtype=torch.float32, device=self.device)
+        obs = torch.empty((T + 1, N) + self.obs.shape[1:], dtype=self.obs_dtype, device=self.device)
         action_shape = (T, N) if self.discrete else (T, N) + cast(gym.spaces.Box, self.envs.single_action_space).shape
         actions = torch.empty(action_shape, dtype=torch.long if self.discrete else torch.float32, device=self.device)
         rewards = np.empty((T, N), dtype=np.float32)
@@ -170,10 +204,14 @@ class Collector:
                         obs[t], self.state, torch.from_numpy(starts[t]).to(self.device), exploration=exploration)
                 else:
                     actions[t] = self.policy.act(obs[t], exploration=exploration)
-                rewards[t], terminated[t], done[t] = self._env_step(actions[t], obs_out=obs[t + 1])
+                reward, terminated[t], done[t], lost = self._env_step(actions[t], obs_out=obs[t + 1])
                 valid[t] = ~self.reset_pending
                 starts[t + 1] = ~valid[t]  # an autoreset row returns the new episode's first observation
-                self._track_episodes(rewards[t], done[t], valid[t], stats)
+                self._track_episodes(reward, done[t], valid[t], stats)  # the env's episodes, raw rewards
+                rewards[t] = self.learning_reward(reward)
+                if lost is not None:  # a lost life ends the episode for learning: no bootstrap across it
+                    terminated[t] |= lost
+                    done[t] |= lost
         self.obs = obs[T].clone()  # the next rollout must not write into this one's buffer
         self.episode_start = starts[T].copy()
         if self.state is not None:
@@ -229,18 +267,20 @@ class Collector:
                 obs_steps.append(self.obs)
                 action_steps.append(actions)
                 active_steps.append(active.copy())
-                reward, _, done = self._env_step(actions)
+                reward, _, done, _ = self._env_step(actions)  # (whole games: a lost life is not an end here)
                 reward_steps.append(reward)
                 active &= ~done
         obs_all = torch.stack(obs_steps)
         actions_all = torch.stack(action_steps)
-        rewards_all = torch.as_tensor(np.stack(reward_steps), dtype=torch.float32, device=self.device)
+        raw_all = torch.as_tensor(np.stack(reward_steps), dtype=torch.float32, device=self.device)
+        rewards_all = torch.as_tensor(self.learning_reward(np.stack(reward_steps)), dtype=torch.float32,
+                                      device=self.device) if self.clip_reward else raw_all
         lengths = np.stack(active_steps).sum(axis=0)
         for i, length in enumerate(lengths.tolist()[:keep]):
             batch.obs.append(obs_all[:length, i])
             batch.actions.append(actions_all[:length, i])
             batch.rewards.append(rewards_all[:length, i])
-            batch.episodes.returns.append(float(rewards_all[:length, i].sum()))
+            batch.episodes.returns.append(float(raw_all[:length, i].sum()))
             batch.episodes.lengths.append(length)
             batch.steps += length
         # The envs are mid-episode now; episode-mode collection resets them before the next round.

@@ -22,6 +22,10 @@ ALGOS = group_options("algo")
 ENVS = group_options("env")
 
 
+# Games scored without a "solved" return (ALE's and MinAtar's): stop_return=solved says to give a number.
+NO_SOLVED_RETURN = {"atari", "minatar"}
+
+
 def test_groups_are_not_empty():
     assert {"reinforce", "a2c", "nstep", "da2c"} <= set(ALGOS)
     assert {"cartpole", "acrobot", "pendulum", "gridworld"} <= set(ENVS)
@@ -37,7 +41,8 @@ def test_the_python_api_composes_what_the_cli_composes(algo, env):
     from_python = to_container(load_config({"algo": {"name": algo}, "env": {"name": env}}))
     from_overrides = to_container(validate(compose_config(f"algo={algo}", f"env={env}")))
     assert from_python == from_overrides
-    assert from_python["env"]["solved"] is not None, f"env={env} needs a solved threshold for stop_return=solved"
+    if env not in NO_SOLVED_RETURN:
+        assert from_python["env"]["solved"] is not None, f"env={env} needs a solved threshold for stop_return=solved"
 
 
 @pytest.mark.parametrize("algo, env", [("nstep", "acrobot"), ("reinforce", "gridworld"), ("da2c", "cartpole")])

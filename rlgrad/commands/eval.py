@@ -26,6 +26,7 @@ import torch
 from rlgrad.artifacts import load_trained_policy
 from rlgrad.build import eval_seed, resolve_device
 from rlgrad.commands import CommandSpec, Key, parse_key_values
+from rlgrad.encoders import as_observation, stored_dtype
 from rlgrad.envs import make_env
 from rlgrad.envs.actions import EnvActions
 from rlgrad.errors import UserError
@@ -137,6 +138,7 @@ def record_video(trained, deterministic: bool, seed: int, stamp: str) -> Path:
         raise UserError(f"env '{config.env.id}' cannot render rgb_array frames ({exc}): run without video=true") from None
     policy, device = trained.policy, next(trained.policy.parameters()).device
     to_env = EnvActions(env.action_space)  # the same clipping as training and evaluation
+    obs_dtype = stored_dtype(env.observation_space)
     fps = int(env.metadata.get("render_fps") or 30)
     directory = trained.run_dir / "videos"
     directory.mkdir(parents=True, exist_ok=True)
@@ -157,7 +159,7 @@ def record_video(trained, deterministic: bool, seed: int, stamp: str) -> Path:
             with torch.inference_mode():
                 exploration = None if deterministic else policy.exploration_noise(1)  # gSDE: held for the episode
                 while not done:
-                    action = to_env(memory.act(torch.as_tensor(obs, dtype=torch.float32, device=device).unsqueeze(0),
+                    action = to_env(memory.act(as_observation(obs, obs_dtype, device).unsqueeze(0),
                                                deterministic, exploration=exploration))[0]
                     obs, reward, terminated, truncated, _ = env.step(int(action) if to_env.discrete else action)
                     episode_return += float(reward)

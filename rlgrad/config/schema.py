@@ -41,10 +41,46 @@ def need(ok: bool, name: str, value: Any, rule: str) -> None:
 
 
 @dataclass
+class AtariConfig:
+    """``env=atari``: the standard preprocessing (Machado et al. 2018; SB3's AtariWrapper), as gymnasium's
+    wrappers over ALE or envpool's built-in equivalent (rlgrad/envs/atari.py)."""
+
+    preprocess: bool = key(False, "apply the Atari preprocessing below (env=atari sets it)", example="env=atari")
+    noop_max: int = key(30, "up to this many no-op actions at each reset (random starts)",
+                        example="env=atari env.atari.noop_max=0")
+    frame_skip: int = key(4, "each action repeats this many frames; the observation is the max of the last two",
+                          example="env=atari env.atari.frame_skip=4")
+    screen_size: int = key(84, "frames are grayscale, resized to screen_size x screen_size",
+                           example="env=atari env.atari.screen_size=64")
+    frame_stack: int = key(4, "observations stack this many last frames (channels first: [stack, H, W])",
+                           example="env=atari env.atari.frame_stack=4")
+    repeat_action_probability: float | None = key(None, "sticky actions; null: the id's own (ALE/*-v5: 0.25, "
+                                                  "*NoFrameskip-v4: 0)",
+                                                  example="env=atari env.atari.repeat_action_probability=0")
+    fire_reset: bool = key(True, "press FIRE after each reset in games that need it to start (Breakout)",
+                           example="env=atari env.atari.fire_reset=false")
+    clip_reward: bool = key(True, "learn from the sign of each reward; the logged returns stay the game's score",
+                            example="env=atari env.atari.clip_reward=false")
+    terminal_on_life_loss: bool = key(True, "a lost life ends the episode for learning only (no bootstrap across "
+                                      "it); the env plays on and the logged episode is the whole game",
+                                      example="env=atari env.atari.terminal_on_life_loss=false")
+
+    def check(self) -> None:
+        need(self.noop_max >= 0, "env.atari.noop_max", self.noop_max, ">= 0")
+        need(self.frame_skip >= 1, "env.atari.frame_skip", self.frame_skip, ">= 1 (4: the standard)")
+        need(self.screen_size >= 8, "env.atari.screen_size", self.screen_size, ">= 8 (84: the standard)")
+        need(self.frame_stack >= 1, "env.atari.frame_stack", self.frame_stack, ">= 1 (4: the standard)")
+        if self.repeat_action_probability is not None:
+            need(0 <= self.repeat_action_probability < 1, "env.atari.repeat_action_probability",
+                 self.repeat_action_probability, "in [0, 1), or null for the id's own")
+
+
+@dataclass
 class EnvConfig:
     id: str = key(help="any registered gymnasium id (an env option sets it); module:id imports the module first, "
-                       "as gymnasium.make does (recorded as env.imports=[module] and the id); flat Box observations "
-                       "(any other through env.wrappers), Discrete or 1-D Box actions",
+                       "as gymnasium.make does (recorded as env.imports=[module] and the id); 1-D Box observations "
+                       "or 2-D / 3-D image Boxes (model.encoder), any other through env.wrappers; Discrete or 1-D "
+                       "Box actions",
                   example="env.id=Acrobot-v1")
     imports: list[str] = key(factory=list, help="modules imported before env.id is looked up: packages that register "
                              "envs of their own (rl-zoo's --gym-packages); recorded, so rlgrad eval and resume= "
@@ -68,9 +104,11 @@ class EnvConfig:
     wrappers: list[Any] = key(factory=list, help="gymnasium wrappers applied to each env copy, in order: names "
                               "(FlattenObservation) or {name: {kwarg: value}}; rlgrad eval applies them too",
                               example="'env.wrappers=[{FrameStackObservation:{stack_size:4}},FlattenObservation]'")
+    atari: AtariConfig = key(factory=AtariConfig, help="Atari preprocessing (env=atari)")
 
 
 ACTIVATIONS = ("tanh", "relu", "leaky_relu", "elu", "gelu")  # rlgrad.policies maps each to its module
+ENCODERS = ("auto", "mlp", "cnn")  # model.encoder (rlgrad.encoders)
 RECURRENT = ("none", "lstm", "gru")  # model.recurrent (rlgrad.recurrent.KINDS, and none)
 
 
@@ -78,7 +116,17 @@ RECURRENT = ("none", "lstm", "gru")  # model.recurrent (rlgrad.recurrent.KINDS, 
 class ModelConfig:
     name: str = key("actor_critic", "the model option this config came from (model=mlp | actor_critic)",
                     example="model=mlp")
-    hidden: list[int] = key(factory=lambda: [64, 64], help="trunk layer widths", example="model.hidden=[128,128]")
+    encoder: str = key("auto", "what reads the observation: mlp (a 1-D vector, as it is) | cnn (image frames: the "
+                       "Nature CNN for frames >= 36x36, MinAtar's small CNN below; uint8 frames scaled to [0, 1] "
+                       "inside) | auto (cnn for 2-D / 3-D Boxes, mlp for 1-D ones); model.hidden follows it",
+                       choices=ENCODERS, example="env=minatar model.encoder=cnn")
+    encoder_kwargs: dict[str, Any] = key(factory=dict, help="the CNN's shape over its default: channels, kernels, "
+                                         "strides (lists, one entry per convolution), features (the linear layer "
+                                         "after them), layout (auto | hwc | chw: where the channels are)",
+                                         example="'model.encoder_kwargs={channels:[32],kernels:[3],strides:[1],"
+                                         "features:256}'")
+    hidden: list[int] = key(factory=lambda: [64, 64], help="trunk layer widths ([] with a CNN or a recurrent layer: "
+                            "the heads read its features)", example="model.hidden=[128,128]")
     activation: str = key("tanh", "the trunk's activation", choices=ACTIVATIONS, example="model.activation=relu")
     critic: bool = key(True, "add a value head (actor-critic); false: policy only",
                        example="algo=reinforce model=actor_critic model.critic=false")
@@ -113,12 +161,12 @@ class ModelConfig:
                                 "model.shared=false)", example="model.recurrent=gru model.recurrent_hidden=128")
 
     def check(self) -> None:
-        if self.recurrent == "none":
+        if self.recurrent == "none" and self.encoder == "mlp":
             need(len(self.hidden) >= 1 and all(h >= 1 for h in self.hidden), "model.hidden", self.hidden,
                  "a non-empty list of positive widths, for example model.hidden=[64,64]")
-        else:  # the heads may read the recurrent layer's output directly (the zoo's net_arch [])
+        else:  # the heads may read a CNN's or recurrent layer's features directly (SB3's CnnPolicy, the zoo's net_arch [])
             need(all(h >= 1 for h in self.hidden), "model.hidden", self.hidden,
-                 "a list of positive widths ([] with model.recurrent: the heads read the recurrent layer)")
+                 "a list of positive widths ([] with a CNN or model.recurrent: the heads read their features)")
         need(self.recurrent_hidden >= 1, "model.recurrent_hidden", self.recurrent_hidden,
              ">= 1 (for example model.recurrent_hidden=64)")
         need(all(h >= 1 for h in self.critic_hidden), "model.critic_hidden", self.critic_hidden,

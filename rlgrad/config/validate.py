@@ -230,6 +230,7 @@ def check_values(config: TrainConfig) -> None:
 
     env = config.env
     need(env.num_envs >= 1, "env.num_envs", env.num_envs, ">= 1")
+    env.atari.check()
     if env.max_episode_steps is not None:
         need(env.max_episode_steps >= 1, "env.max_episode_steps", env.max_episode_steps, ">= 1 or null")
     need(config.total_steps >= 1, "total_steps", config.total_steps, ">= 1 (a budget in env steps)")

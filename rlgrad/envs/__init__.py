@@ -26,6 +26,8 @@ def resolve_vectorization(cfg: EnvConfig) -> str:
     if cfg.wrappers:  # gymnasium wrappers wrap each env copy: only the per-env backends take them
         return "sync"
     spec = env_spec(cfg.id, cfg.imports)
+    if cfg.atari.preprocess:  # envpool's C++ preprocessing where it has the game, else gymnasium's wrappers
+        return "envpool" if envpool_backend.can_step_atari(cfg) else "sync"
     if spec.vector_entry_point is not None:
         return "vector"
     return "envpool" if envpool_backend.can_step(cfg, spec) else "sync"
@@ -48,6 +50,12 @@ def make_vec_env(cfg: EnvConfig, num_envs: int, render_mode: str | None = None) 
     spec = env_spec(cfg.id, cfg.imports)
     mode = resolve_vectorization(cfg)
     wrappers = env_wrappers(cfg)
+    if cfg.atari.preprocess:
+        atari = _atari()
+        atari.check_atari_id(cfg.id, spec)
+        if mode == "vector":
+            raise ConfigError("env.vectorization=vector: the ALE games have no numpy-vectorized version; use "
+                              "env.vectorization=auto, envpool or sync")
     if wrappers and mode in ("vector", "envpool"):
         raise ConfigError(f"env.wrappers wrap each env copy, which env.vectorization={mode} does not have: "
                           "use env.vectorization=sync (or auto)")
@@ -63,8 +71,12 @@ def make_vec_env(cfg: EnvConfig, num_envs: int, render_mode: str | None = None) 
     kwargs = make_kwargs(cfg)
     if render_mode is not None:
         kwargs["render_mode"] = render_mode
-    if wrappers:
-        kwargs["wrappers"] = [_wrapper_maker(cls, options) for cls, options in wrappers]
+    makers = [_wrapper_maker(cls, options) for cls, options in wrappers]
+    if cfg.atari.preprocess:  # the preprocessing first, then env.wrappers over it
+        kwargs.update(_atari().make_kwargs(cfg.atari, spec))
+        makers = [*_atari().wrappers(cfg.atari), *makers]
+    if makers:
+        kwargs["wrappers"] = makers
     try:
         envs = gym.make_vec(cfg.id, num_envs=num_envs, vectorization_mode=_VECTORIZATION_MODES[mode], **kwargs)
     except WrapperRejected as exc:
@@ -80,6 +92,13 @@ def make_vec_env(cfg: EnvConfig, num_envs: int, render_mode: str | None = None) 
     if mode == "vector" and isinstance(envs.action_space, gym.spaces.MultiDiscrete):
         envs.action_space = PolicyActions(envs.action_space.nvec, dtype=envs.action_space.dtype)
     return envs
+
+
+def _atari():
+    """rlgrad.envs.atari, imported when used (it imports ale_py, or says which extra installs it)."""
+    from rlgrad.envs import atari
+
+    return atari
 
 
 class PolicyActions(gym.spaces.MultiDiscrete):
@@ -119,12 +138,18 @@ def _wrapper_maker(cls: type, options: dict):
 
 
 def make_env(cfg: EnvConfig, render_mode: str | None = None) -> gym.Env:
-    """One (non-vector) env with the configured wrappers, for rendering videos."""
-    env_spec(cfg.id, cfg.imports)
+    """One (non-vector) env with the configured wrappers (and Atari preprocessing), for rendering videos."""
+    spec = env_spec(cfg.id, cfg.imports)
     kwargs = make_kwargs(cfg)
     if render_mode is not None:
         kwargs["render_mode"] = render_mode
+    if cfg.atari.preprocess:
+        _atari().check_atari_id(cfg.id, spec)
+        kwargs.update(_atari().make_kwargs(cfg.atari, spec))
     env = gym.make(cfg.id, **kwargs)
+    if cfg.atari.preprocess:
+        (preprocess,) = _atari().wrappers(cfg.atari)
+        env = preprocess(env)
     for cls, options in env_wrappers(cfg):
         env = _wrapper_maker(cls, options)(env)
     return env

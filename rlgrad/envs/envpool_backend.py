@@ -87,6 +87,11 @@ def can_step(cfg: EnvConfig, spec: gym.envs.registration.EnvSpec) -> bool:
     return isinstance(observation_space, gym.spaces.Box) and len(observation_space.shape) == 1
 
 
+def can_step_atari(cfg: EnvConfig) -> bool:
+    """Whether ``env.vectorization=auto`` may pick envpool for an ``env=atari`` config."""
+    return False
+
+
 def pool_options(cfg: EnvConfig) -> tuple[str, dict, dict]:
     """``(envpool task id, envpool options, gymnasium kwargs)`` for ``cfg``, or a ConfigError.
 

@@ -72,6 +72,8 @@ def import_env_modules(modules: Sequence[str], key: str = "env.imports") -> None
                 raise ConfigError(f"{key}: no module named '{module}': install the package that has it, or add "
                                   "the folder holding it to PYTHONPATH") from None
             raise ConfigError(f"{key}: importing '{module}' failed: {exc}") from None
+        except ConfigError:  # a module of rlgrad's saying what it needs (rlgrad.envs.minatar: its extra)
+            raise
         except Exception as exc:  # noqa: BLE001 - the module's own code raised: the user's to fix
             first = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
             raise ConfigError(f"{key}: importing '{module}' failed: {type(exc).__name__}"

@@ -75,6 +75,12 @@ def choose_encoder(space: gym.Space, encoder: str) -> str:
     if rank not in (1, 2, 3):
         raise ConfigError(f"unsupported observation space {shown}: rlgrad takes 1-D vectors and 2-D or 3-D images; "
                           "flatten it with 'env.wrappers=[FlattenObservation]'")
+    frames = stored_dtype(space) == torch.uint8
+    if rank == 2 and not frames and encoder != "cnn":  # (stack, n) floats: FrameStackObservation over a vector
+        raise ConfigError(f"the observations {shown} look like a stack of vectors (FrameStackObservation over a 1-D "
+                          "observation), not an image: add FlattenObservation after the stack ('env.wrappers=["
+                          "{FrameStackObservation:{stack_size:4}},FlattenObservation]'), or use model.recurrent=lstm "
+                          "for memory")
     if encoder == "auto":
         return "mlp" if rank == 1 else "cnn"
     if encoder == "mlp" and rank > 1:
@@ -96,7 +102,7 @@ def cnn_settings(shape: tuple[int, ...], kwargs: dict[str, Any]) -> dict[str, An
     if layout not in LAYOUTS:
         raise ConfigError(f"model.encoder_kwargs.layout={layout!r} is invalid: choose from {', '.join(LAYOUTS)}")
     height, width = frame_size(shape, image_layout(shape, layout))
-    settings = dict(NATURE if min(height, width) >= NATURE_MIN_SIDE else MINATAR)
+    settings: dict[str, Any] = dict(NATURE if min(height, width) >= NATURE_MIN_SIDE else MINATAR)
     settings.update({k: v for k, v in kwargs.items() if k != "layout"})
     settings["layout"] = layout
     lists = [list(settings[k]) if isinstance(settings[k], list | tuple) else None

@@ -86,7 +86,7 @@ class PolicyNetwork(nn.Module):
         if self.encoder is None and not cfg.hidden and cfg.recurrent == "none":
             raise ConfigError("model.hidden=[] leaves a vector observation no layer to learn features: give the trunk "
                               "widths, for example model.hidden=[64,64]")
-        obs_dim = self.encoder.features if self.encoder is not None else int(observation_space.shape[0])
+        obs_dim = self.encoder.features if self.encoder is not None else int(cast(gym.spaces.Box, observation_space).shape[0])
         self.obs_dtype = stored_dtype(observation_space)  # how the collector stores them: uint8 frames stay bytes
         self.obs_norm = RunningNorm(obs_dim, cfg.obs_clip) if cfg.normalize_obs else None
         self.return_norm = RunningNorm((), reward_clip) if reward_clip is not None else None
@@ -127,11 +127,12 @@ class PolicyNetwork(nn.Module):
 
     def _orthogonal_init(self) -> None:
         # CleanRL / SB3 defaults: sqrt(2) in the trunk, a near-uniform initial policy, unit critic.
-        # (Only nn.Linear layers: a recurrent cell keeps torch's initialization, as in SB3.)
+        # (Linear and convolution layers: a recurrent cell keeps torch's initialization, as in SB3.)
         for module in self.modules():
             if isinstance(module, nn.Linear | nn.Conv2d):
                 nn.init.orthogonal_(module.weight, gain=math.sqrt(2))
-                nn.init.zeros_(module.bias)
+                if module.bias is not None:
+                    nn.init.zeros_(module.bias)
         # make_action_head returns a CategoricalHead or a Gaussian head, whose mean is an nn.Linear
         head = self.actor.logits if isinstance(self.actor, CategoricalHead) else cast(nn.Linear, self.actor.mean)
         nn.init.orthogonal_(head.weight, gain=0.01)

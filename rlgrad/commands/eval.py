@@ -186,9 +186,20 @@ def _have_ffmpeg() -> bool:
         return False
 
 
+MIN_VIDEO_SIDE = 160  # tiny frames (MinAtar's 10 x 10) are enlarged, pixel for pixel, to at least this
+
+
 def _even(frame: np.ndarray) -> np.ndarray:
-    """Pad a frame to even height and width: H.264 (yuv420p) cannot encode odd sizes."""
-    frame = np.asarray(frame, dtype=np.uint8)
+    """A frame as a video takes it: uint8 RGB (float frames in [0, 1] scaled), tiny frames enlarged
+    by whole pixels, padded to even height and width (H.264's yuv420p cannot encode odd sizes)."""
+    frame = np.asarray(frame)
+    if frame.dtype.kind == "f":
+        frame = np.clip(frame * 255.0 if frame.max(initial=0.0) <= 1.0 else frame, 0, 255)
+    frame = frame.astype(np.uint8)
+    small = min(frame.shape[0], frame.shape[1])
+    if small < MIN_VIDEO_SIDE:
+        factor = -(-MIN_VIDEO_SIDE // small)
+        frame = frame.repeat(factor, axis=0).repeat(factor, axis=1)
     pad_h, pad_w = frame.shape[0] % 2, frame.shape[1] % 2
     if pad_h or pad_w:
         frame = np.pad(frame, ((0, pad_h), (0, pad_w), (0, 0)), mode="edge")

@@ -4,7 +4,8 @@ Keys: ``format=torchscript|onnx`` (default torchscript), ``checkpoint=best|last|
 best), ``out=FILE`` (default ``RUN_DIR/export/policy_<checkpoint>.pt`` or ``.onnx``).
 
 The exported module takes a batch of observations ``obs`` (float32, ``[batch, obs_dim]``; the
-TorchScript module also takes one unbatched observation ``[obs_dim]``) and returns the deterministic action (argmax / mean, clipped to the action bounds) and, for discrete
+TorchScript module also takes one unbatched observation ``[obs_dim]``; image frames as the env
+gives them, uint8 ``[batch, *frame_shape]``, scaled inside) and returns the deterministic action (argmax / mean, clipped to the action bounds) and, for discrete
 actions, the action probabilities:
 
 - discrete: ``(action int64 [batch], probs float32 [batch, n])``
@@ -47,6 +48,7 @@ from rlgrad.commands.export_recurrent import (
     exported_state_size,
 )
 from rlgrad.distributions import CategoricalHead
+from rlgrad.encoders import stored_dtype
 from rlgrad.errors import UserError
 from rlgrad.normalization import EPS
 
@@ -126,7 +128,8 @@ class ContinuousPolicy(nn.Module):
 def exportable(policy, action_space: gym.Space) -> nn.Module:
     """The inference part of a :class:`~rlgrad.policies.PolicyNetwork` (no critic, observation
     normalization folded in), as an nn.Module."""
-    normalize = ObservationNormalization(policy)
+    # What reads the raw observation: the CNN (which scales uint8 frames itself) or the frozen statistics.
+    normalize = policy.encoder if policy.encoder is not None else ObservationNormalization(policy)
     module: nn.Module
     if policy.recurrent:
         memory, size = StatefulCell(policy.memory), exported_state_size(policy)
@@ -158,8 +161,12 @@ def reference_outputs(policy, action_space: gym.Space, obs: Tensor) -> tuple[Ten
 
 
 def random_observations(space: gym.spaces.Box, batch: int, seed: int = 0) -> Tensor:
-    """Observations to compare on: uniform inside finite bounds, standard normal where unbounded."""
+    """Observations to compare on: uniform inside finite bounds, standard normal where unbounded;
+    frames (uint8, bool) as the env gives them, random bytes in their bounds."""
     rng = np.random.default_rng(seed)
+    if stored_dtype(space) == torch.uint8:
+        top = int(np.max(space.high))
+        return torch.as_tensor(rng.integers(0, top + 1, size=(batch, *space.shape)), dtype=torch.uint8)
     low = np.broadcast_to(np.asarray(space.low, dtype=np.float64), space.shape)
     high = np.broadcast_to(np.asarray(space.high, dtype=np.float64), space.shape)
     finite = np.isfinite(low) & np.isfinite(high)
@@ -284,7 +291,7 @@ def export_run(target: str | Path, format: str = "torchscript", checkpoint: str 
         "checkpoint_env_steps": trained.env_steps,
         "algo": trained.config.algo.name,
     }
-    observation_space = cast(gym.spaces.Box, trained.observation_space)  # the policy's: a flat Box
+    observation_space = cast(gym.spaces.Box, trained.observation_space)  # the policy's: a Box (vector or frames)
     obs = random_observations(observation_space, CHECK_BATCH)
     size = metadata["state_size"]
     if format == "torchscript":
@@ -303,6 +310,7 @@ def export_run(target: str | Path, format: str = "torchscript", checkpoint: str 
                         f"(> {ATOL}) on {checked}: please report this")
     print(f"exported {trained.checkpoint_path} ({trained.config.env.id}) as {format}: {path}")
     state = f", state float32 [batch, {size}] (zeros at an episode's first step)" if size else ""
-    print(f"inputs: obs float32 [batch, {observation_space.shape[0]}]{state}; outputs: "
+    dtype = str(stored_dtype(observation_space)).removeprefix("torch.")
+    print(f"inputs: obs {dtype} [batch, {', '.join(map(str, observation_space.shape))}]{state}; outputs: "
           f"{', '.join(metadata['outputs'])}; checked on {checked} (max difference {difference:.2g})")
     return path

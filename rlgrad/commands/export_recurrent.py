@@ -99,7 +99,7 @@ def check_sequences(policy, action_space: gym.Space, path: Path, fmt: str, obser
     from rlgrad.commands.export import CHECK_BATCH, CHECK_STEPS, load_exported, max_difference, random_observations
 
     steps, batch = CHECK_STEPS, CHECK_BATCH
-    obs = random_observations(observation_space, steps * batch, seed).view(steps, batch, -1)
+    obs = random_observations(observation_space, steps * batch, seed).view(steps, batch, *observation_space.shape)
     starts = torch.as_tensor(np.random.default_rng(seed).random((steps, batch)) < 0.15)
     starts[0] = True
     run = load_exported(path, fmt)

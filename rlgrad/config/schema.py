@@ -326,7 +326,7 @@ class TrainConfig:
 GROUPS = ("algo", "env", "model", "parallel", "logger", "experiment", "hparams_search")
 # Config groups whose option a plain mapping names through one of its keys (load_config).
 GROUP_KEYS = {"algo": "name", "env": "name", "model": "name", "parallel": "mode"}
-OPEN_KEYS = ("env.kwargs", "env.wrappers")  # mappings of the user's own keys (see compose.register_schema)
+OPEN_KEYS = ("env.kwargs", "env.wrappers", "model.encoder_kwargs")  # mappings of the user's own keys (see compose.register_schema)
 
 
 @dataclass(frozen=True)

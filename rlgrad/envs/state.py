@@ -1,8 +1,8 @@
 """Saving and restoring the inner state of vector envs, for exact resume.
 
 Supported: gymnasium's numpy-vectorized CartPole, and sync vector envs whose copies are classic
-control envs or rlgrad's Gridworld (their physical state, step counters and ``np_random``
-generators). Anything else returns ``None`` and a resumed run restarts its episodes: envpool's
+control envs, rlgrad's Gridworld (their physical state, step counters and ``np_random``
+generators) or MinAtar's games (the game's fields and its RandomState). Anything else returns ``None`` and a resumed run restarts its episodes: envpool's
 envs among them, whose state lives in C++.
 Every value is a tensor, number, string, list or dict, so checkpoints stay loadable with
 ``torch.load(weights_only=True)``.
@@ -65,7 +65,7 @@ def _wrappers(env) -> list:
 
 def _supported(env) -> bool:
     module = type(env.unwrapped).__module__
-    if not (module.startswith("gymnasium.envs.classic_control") or module.startswith("rlgrad.envs")):
+    if not module.startswith(("gymnasium.envs.classic_control", "rlgrad.envs", "minatar")):
         return False
     return all(type(w).__name__ in WRAPPER_STATE or type(w).__name__ in STATELESS_WRAPPERS for w in _wrappers(env))
 
@@ -80,7 +80,28 @@ def _single_state(env) -> dict:
         wrappers.append({name: _encode(list(getattr(wrapper, name)) if name == "obs_queue" else getattr(wrapper, name))
                          for name in names if hasattr(wrapper, name)})
     state["wrappers"] = wrappers
+    if type(inner).__module__.startswith("minatar"):
+        state["minatar"] = _minatar_state(inner.game)
     return state
+
+
+# A MinAtar game's fields that are constants of the game (its channel map, action map) or its generator.
+_MINATAR_SKIP = ("channels", "action_map", "random")
+
+
+def _minatar_state(game) -> dict:
+    """A MinAtar ``Environment``: its own fields, its game's, and their RandomStates (one object, shared)."""
+    return {"last_action": game.last_action, "random": _encode(game.random.get_state()),
+            "game_random": _encode(game.env.random.get_state()),
+            "game": {k: _encode(v) for k, v in vars(game.env).items() if k not in _MINATAR_SKIP}}
+
+
+def _set_minatar_state(game, state: dict) -> None:
+    game.last_action = state["last_action"]
+    for key, value in state["game"].items():
+        setattr(game.env, key, _decode(value))
+    game.random.set_state(_decode(state["random"]))
+    game.env.random.set_state(_decode(state["game_random"]))
 
 
 def _set_single_state(env, state: dict) -> None:
@@ -102,6 +123,8 @@ def _set_single_state(env, state: dict) -> None:
                 setattr(wrapper, name, value)
         if hasattr(wrapper, "_has_reset"):
             wrapper._has_reset = True
+    if "minatar" in state:
+        _set_minatar_state(inner.game, state["minatar"])
 
 
 def get_env_state(envs) -> dict | None:

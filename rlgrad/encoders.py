@@ -44,6 +44,15 @@ def stored_dtype(space: gym.Space) -> torch.dtype:
     return torch.float32
 
 
+def integer_scale(space: gym.spaces.Box) -> float:
+    """What integer and bool observations are multiplied by to lie in [0, 1]: ``1 / high`` (255 for
+    bytes of pixels, 1 for bool planes); 1 for float observations or unbounded ones."""
+    high = np.asarray(space.high, dtype=np.float64)
+    if stored_dtype(space) == torch.uint8 and np.isfinite(high).all() and high.max() > 0:
+        return float(1.0 / high.max())
+    return 1.0
+
+
 def as_observation(obs, dtype: torch.dtype, device: torch.device | str | None = None) -> Tensor:
     """A copy of the env's ``obs`` (some vector envs reuse their buffer) as a tensor of ``dtype``."""
     return torch.tensor(np.asarray(obs), dtype=dtype, device=device)
@@ -144,10 +153,7 @@ class ConvEncoder(nn.Module):
         channels_in = 1 if self.layout == "hw" else (shape[0] if self.layout == "chw" else shape[2])
         height, width = frame_size(shape, self.layout)
         self.frame_chw = [channels_in, height, width]
-        high = np.asarray(space.high, dtype=np.float64)
-        integer = space.dtype == np.uint8 or space.dtype == np.bool_
-        # Integer frames are scaled by their top value (255, or 1 for bool planes); float frames are taken as they are.
-        self.scale = float(1.0 / high.max()) if integer and np.isfinite(high).all() and high.max() > 0 else 1.0
+        self.scale = integer_scale(space)  # integer frames by their top value; float frames as they are
         convs: list[nn.Module] = []
         for out, kernel, stride in zip(settings["channels"], settings["kernels"], settings["strides"], strict=True):
             convs += [nn.Conv2d(channels_in, out, kernel, stride), nn.ReLU()]

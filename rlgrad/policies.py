@@ -31,7 +31,7 @@ from torch.nn import functional as F
 
 from rlgrad.config.schema import ModelConfig
 from rlgrad.distributions import CategoricalHead, StateDependentGaussianHead, make_action_head
-from rlgrad.encoders import ConvEncoder, make_encoder, stored_dtype
+from rlgrad.encoders import ConvEncoder, integer_scale, make_encoder, stored_dtype
 from rlgrad.errors import ConfigError
 from rlgrad.normalization import RunningNorm
 from rlgrad.recurrent import RecurrentCell, reset_where
@@ -88,6 +88,9 @@ class PolicyNetwork(nn.Module):
                               "widths, for example model.hidden=[64,64]")
         obs_dim = self.encoder.features if self.encoder is not None else int(cast(gym.spaces.Box, observation_space).shape[0])
         self.obs_dtype = stored_dtype(observation_space)  # how the collector stores them: uint8 frames stay bytes
+        # A flat vector of bytes (flattened frames) reaches the trunk as floats in [0, 1], as a CNN's frames do.
+        self.obs_scale = integer_scale(observation_space) if self.encoder is None and self.obs_dtype == torch.uint8 \
+            else None
         self.obs_norm = RunningNorm(obs_dim, cfg.obs_clip) if cfg.normalize_obs else None
         self.return_norm = RunningNorm((), reward_clip) if reward_clip is not None else None
         self.sde_sample_freq = cfg.sde_sample_freq if cfg.sde else -1
@@ -143,6 +146,8 @@ class PolicyNetwork(nn.Module):
         """The actor's input from raw observations: the CNN's features, or the (normalized) vector."""
         if self.encoder is not None:
             return self.encoder(obs)
+        if self.obs_scale is not None:
+            obs = obs.float() * self.obs_scale
         return obs if self.obs_norm is None else self.obs_norm.normalize(obs)
 
     def _critic_input(self, raw: Tensor, observed: Tensor) -> Tensor:

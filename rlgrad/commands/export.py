@@ -85,11 +85,12 @@ class ObservationNormalization(nn.Module):
         mean = norm.mean.detach().clone() if norm is not None else torch.zeros(size)
         inv_std = torch.rsqrt(norm.var.detach() + EPS) if norm is not None else torch.ones(size)
         self.clip = float(norm.clip) if norm is not None else float("inf")
+        self.scale = float(policy.obs_scale) if policy.obs_scale is not None else 1.0  # flattened bytes to [0, 1]
         self.register_buffer("mean", mean.float())
         self.register_buffer("inv_std", inv_std.float())
 
     def forward(self, obs: Tensor) -> Tensor:
-        return torch.clamp((obs - self.mean) * self.inv_std, -self.clip, self.clip)
+        return torch.clamp((obs.float() * self.scale - self.mean) * self.inv_std, -self.clip, self.clip)
 
 
 class DiscretePolicy(nn.Module):

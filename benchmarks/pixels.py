@@ -1,0 +1,275 @@
+"""rlgrad on MinAtar from pixels (``make bench-pixels``): the CNN presets' returns over seeds, the MLP
+on flattened frames as the control, and SB3's PPO with the same CNN side by side.
+
+rlgrad: ``rlgrad train algo=<algo> env=minatar env.id=<id>`` (the preset tuned/<algo>_minatar.yaml),
+``--seeds`` seeds from ``--first-seed``, ``--budget`` env steps, a deterministic 20-episode
+evaluation every 1/10 of the budget and at the end (the table's figure). Variants:
+
+- ``ppo-cnn``, ``a2c-cnn``: the presets (MinAtar's CNN, rlgrad/encoders.py);
+- ``ppo-mlp``: the same PPO settings on flattened frames (``model.encoder=mlp``,
+  ``env.wrappers=[FlattenObservation]``, one hidden layer of 128, the CNN's width): the control.
+
+``--sb3-python PATH`` also runs SB3's PPO (in that interpreter: ``make bench-venv`` makes one) with
+the ppo preset's settings and the same network as a custom features extractor (SB3's NatureCNN needs
+frames of at least 36 x 36): ``--sb3-steps`` env steps timed per seed, alternating with rlgrad's
+PPO over the same window (training steps/s), and, with ``--sb3-full``, whole runs at the budget
+with the same evaluation.
+
+Random play on MinAtar/Breakout-v1 scores about 0.5 per episode (measured: ``--random``).
+
+    python benchmarks/pixels.py --seeds 3 --budget 2000000 --variants ppo-cnn ppo-mlp
+    python benchmarks/pixels.py --seeds 3 --sb3-python .venv-bench/bin/python --sb3-steps 100000 --variants
+    python benchmarks/pixels.py --replot
+
+Writes ``benchmarks/results/minatar.md``, ``minatar.json`` and ``minatar_<variant>.png``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+EVAL_EPISODES = 20
+EVALS = 10
+VARIANTS = {
+    "ppo-cnn": ["algo=ppo"],
+    "a2c-cnn": ["algo=a2c"],
+    "ppo-mlp": ["algo=ppo", "model.encoder=mlp", "env.wrappers=[FlattenObservation]", "model.hidden=[128]"],
+}
+# tuned/ppo_minatar.yaml's settings in SB3's names (SB3's side must match them).
+SB3_PPO = {"n_envs": 16, "n_steps": 128, "batch_size": 512, "n_epochs": 4, "learning_rate": 5e-4, "clip_range": 0.2,
+           "ent_coef": 0.01, "vf_coef": 0.5, "gamma": 0.99, "gae_lambda": 0.95, "max_grad_norm": 0.5}
+
+
+# ---- the SB3 side (run in the SB3 interpreter; imports no rlgrad) --------------------------------
+def sb3_main(argv: list[str]) -> None:
+    import gymnasium as gym
+    import minatar.gym
+    import numpy as np
+    import torch
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.evaluation import evaluate_policy
+    from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
+    from torch import nn
+
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--env", default="MinAtar/Breakout-v1")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--steps", type=int, required=True)
+    parser.add_argument("--evaluate", action="store_true")
+    parser.add_argument("--out", type=Path, required=True)
+    args = parser.parse_args(argv)
+    minatar.gym.register_envs()
+
+    class MinAtarCNN(BaseFeaturesExtractor):
+        """rlgrad's small CNN (rlgrad/encoders.py MINATAR): 16 3x3/1, then 128 units, ReLUs; HWC in."""
+
+        def __init__(self, space: gym.spaces.Box, features_dim: int = 128):
+            super().__init__(space, features_dim)
+            height, width, channels = space.shape
+            self.convs = nn.Sequential(nn.Conv2d(channels, 16, 3, 1), nn.ReLU(), nn.Flatten())
+            self.linear = nn.Sequential(nn.Linear(16 * (height - 2) * (width - 2), features_dim), nn.ReLU())
+
+        def forward(self, obs: torch.Tensor) -> torch.Tensor:
+            return self.linear(self.convs(obs.permute(0, 3, 1, 2)))
+
+    def linear(start: float):
+        return lambda progress: progress * start
+
+    settings = dict(SB3_PPO)
+    envs = make_vec_env(args.env, n_envs=settings.pop("n_envs"), seed=args.seed)
+    lr, clip = settings.pop("learning_rate"), settings.pop("clip_range")
+    model = PPO("MlpPolicy", envs, learning_rate=linear(lr), clip_range=linear(clip), seed=args.seed, verbose=0,
+                policy_kwargs={"features_extractor_class": MinAtarCNN, "net_arch": []},
+                **settings)
+    start = time.perf_counter()
+    model.learn(total_timesteps=args.steps)
+    seconds = time.perf_counter() - start
+    result = {"env": args.env, "seed": args.seed, "steps": model.num_timesteps, "seconds": seconds,
+              "sps": model.num_timesteps / seconds}
+    if args.evaluate:
+        eval_env = make_vec_env(args.env, n_envs=1, seed=10_000 + args.seed)
+        returns, _ = evaluate_policy(model, eval_env, n_eval_episodes=EVAL_EPISODES, deterministic=True,
+                                     return_episode_rewards=True)
+        result["final"] = float(np.mean(returns))
+    args.out.write_text(json.dumps(result))
+
+
+# ---- rlgrad's side ---------------------------------------------------------------------------------
+def rlgrad_run(variant: str, env_id: str, seed: int, budget: int, scratch: Path, evaluate: bool = True) -> dict:
+    sys.path.insert(0, str(ROOT))
+    from rlgrad.analysis.runs import read_eval_curve
+    from rlgrad.config.compose import compose_config
+    from rlgrad.run import train
+    from rlgrad.rundir import EVAL
+
+    overrides = [*VARIANTS[variant], "env=minatar", f"env.id={env_id}", f"seed={seed}", f"total_steps={budget}",
+                 f"eval.every_steps={budget // EVALS if evaluate else 0}", f"eval.episodes={EVAL_EPISODES}",
+                 "eval.deterministic=true", "stop_return=null", "checkpoint.every_steps=0", "progress=none"]
+    run_dir = scratch / f"{variant}-{seed}-{budget}-{'eval' if evaluate else 'sps'}"
+    start = time.perf_counter()
+    summary = train(compose_config(*overrides), run_dir)
+    seconds = time.perf_counter() - start
+    steps, returns = read_eval_curve(run_dir / EVAL)
+    return {"variant": variant, "env": env_id, "seed": seed, "budget": budget, "final": summary["final_eval_return"],
+            "best": summary["best_eval_return"], "seconds": seconds, "sps": summary["train_sps"],
+            "steps": [int(x) for x in steps], "returns": returns.tolist(), "overrides": overrides}
+
+
+def random_return(env_id: str, episodes: int = 500) -> float:
+    import gymnasium as gym
+    import numpy as np
+
+    sys.path.insert(0, str(ROOT))
+    import rlgrad.envs.minatar  # noqa: F401  (registers the games)
+
+    env = gym.make(env_id)
+    env.action_space.seed(0)
+    totals = []
+    env.reset(seed=0)
+    for _ in range(episodes):
+        total, done = 0.0, False
+        while not done:
+            _, reward, terminated, truncated, _ = env.step(env.action_space.sample())
+            total += float(reward)
+            done = terminated or truncated
+        totals.append(total)
+        env.reset()
+    return float(np.mean(totals))
+
+
+def sb3_run(python: str, env_id: str, seed: int, steps: int, evaluate: bool) -> dict:
+    with tempfile.TemporaryDirectory() as scratch:
+        out = Path(scratch) / "sb3.json"
+        subprocess.run([python, __file__, "sb3", "--env", env_id, "--seed", str(seed), "--steps", str(steps),
+                        "--out", str(out), *(["--evaluate"] if evaluate else [])], check=True)
+        return json.loads(out.read_text())
+
+
+def markdown(saved: dict) -> str:
+    lines = ["# rlgrad on MinAtar from pixels", "",
+             f"`python benchmarks/pixels.py` ({saved['machine']}). rlgrad: `rlgrad train algo=<algo> env=minatar` "
+             f"(tuned/<algo>_minatar.yaml), final deterministic evaluation over {EVAL_EPISODES} episodes; mean ± "
+             "sample std over seeds, worst seed. The MLP control reads the flattened frames with the same PPO settings.",
+             ""]
+    if saved.get("random") is not None:
+        lines += [f"Random play: {saved['random']:.2f} per episode (500 episodes); 20x random: {20 * saved['random']:.1f}.",
+                  ""]
+    rows = saved.get("runs", [])
+    if rows:
+        lines += ["| variant | env | budget | seeds | final mean ± std | worst | per seed | wall s | steps/s |",
+                  "|---|---|---|---|---|---|---|---|---|"]
+        keys = sorted({(r["variant"], r["env"], r["budget"]) for r in rows})
+        for variant, env, budget in keys:
+            runs = [r for r in rows if (r["variant"], r["env"], r["budget"]) == (variant, env, budget)]
+            finals = [r["final"] for r in runs]
+            std = statistics.stdev(finals) if len(finals) > 1 else float("nan")
+            lines.append(f"| rlgrad {variant} | {env} | {budget:,} | {len(runs)} | {statistics.mean(finals):.2f} ± "
+                         f"{std:.2f} | {min(finals):.2f} | {', '.join(f'{x:.1f}' for x in finals)} | "
+                         f"{sum(r['seconds'] for r in runs):.0f} | {statistics.median(r['sps'] for r in runs):,.0f} |")
+        for run in saved.get("sb3_full", []):
+            lines.append(f"| SB3 PPO, same CNN | {run['env']} | {run['steps']:,} | 1 (seed {run['seed']}) | "
+                         f"{run['final']:.2f} | | | {run['seconds']:.0f} | {run['sps']:,.0f} |")
+    side = saved.get("side_by_side", [])
+    if side:
+        lines += ["", f"Training steps/s side by side, alternating, {side[0]['steps']:,} env steps each "
+                  "(rlgrad's figure: train_sps, which leaves out evaluations; SB3: model.learn's wall time):", "",
+                  "| seed | rlgrad PPO steps/s | SB3 PPO steps/s | ratio |", "|---|---|---|---|"]
+        for s in side:
+            lines.append(f"| {s['seed']} | {s['rlgrad_sps']:,.0f} | {s['sb3_sps']:,.0f} | "
+                         f"{s['rlgrad_sps'] / s['sb3_sps']:.2f}x |")
+        ratios = [s["rlgrad_sps"] / s["sb3_sps"] for s in side]
+        lines += ["", f"Median ratio {statistics.median(ratios):.2f}x, worst {min(ratios):.2f}x."]
+    lines += ["", *(f"![{v}](minatar_{v}.png)" for v in sorted({r['variant'] for r in rows})), ""]
+    return "\n".join(lines)
+
+
+def plot(saved: dict, out: Path) -> None:
+    import numpy as np
+    from matplotlib.figure import Figure
+
+    for variant in sorted({r["variant"] for r in saved.get("runs", [])}):
+        runs = [r for r in saved["runs"] if r["variant"] == variant]
+        fig = Figure(figsize=(7, 4.2), dpi=110)
+        ax = fig.subplots()
+        for r in runs:
+            ax.plot(np.asarray(r["steps"]), np.asarray(r["returns"]), linewidth=1, label=f"seed {r['seed']}")
+        if saved.get("random") is not None:
+            ax.axhline(saved["random"], color="grey", linestyle=":", label=f"random play {saved['random']:.2f}")
+        ax.set_title(f"{runs[0]['env']}: rlgrad {variant}, deterministic evaluation, {EVAL_EPISODES} episodes")
+        ax.set_xlabel("env steps")
+        ax.set_ylabel("evaluation return")
+        ax.legend(fontsize=8)
+        ax.grid(alpha=0.3)
+        fig.tight_layout()
+        fig.savefig(out / f"minatar_{variant}.png")
+
+
+def main() -> None:
+    if len(sys.argv) > 1 and sys.argv[1] == "sb3":
+        sb3_main(sys.argv[2:])
+        return
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--env", default="MinAtar/Breakout-v1")
+    parser.add_argument("--variants", nargs="*", choices=sorted(VARIANTS), default=["ppo-cnn"])
+    parser.add_argument("--seeds", type=int, default=3)
+    parser.add_argument("--first-seed", type=int, default=0)
+    parser.add_argument("--budget", type=int, default=2_000_000)
+    parser.add_argument("--sb3-python", default=None, help="an interpreter with stable-baselines3 and minatar")
+    parser.add_argument("--sb3-steps", type=int, default=100_000, help="the side-by-side window, env steps")
+    parser.add_argument("--sb3-full", action="store_true", help="also whole SB3 runs at --budget, evaluated")
+    parser.add_argument("--random", action="store_true", help="measure random play's return")
+    parser.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results")
+    parser.add_argument("--replot", action="store_true")
+    args = parser.parse_args()
+    path = args.out / "minatar.json"
+    saved = json.loads(path.read_text()) if path.is_file() else {}
+    if not args.replot:
+        saved["machine"] = (f"{os.cpu_count()} CPUs, {platform.machine()}, no GPU used, Python "
+                            f"{platform.python_version()}, load average {os.getloadavg()[0]:.1f} at the start")
+        seeds = list(range(args.first_seed, args.first_seed + args.seeds))
+        if args.random:
+            saved["random"] = random_return(args.env)
+        with tempfile.TemporaryDirectory() as scratch:
+            for variant in args.variants:
+                fresh = []
+                for seed in seeds:
+                    run = rlgrad_run(variant, args.env, seed, args.budget, Path(scratch))
+                    fresh.append(run)
+                    print(f"{variant} seed {seed}: final {run['final']:.2f} (best {run['best']:.2f}) in "
+                          f"{run['seconds']:.0f} s, {run['sps']:,.0f} steps/s", flush=True)
+                keep = [r for r in saved.get("runs", []) if (r["variant"], r["env"], r["budget"]) !=
+                        (variant, args.env, args.budget)]
+                saved["runs"] = [*keep, *fresh]
+            if args.sb3_python:
+                side = []
+                for seed in seeds:  # alternating: rlgrad, then SB3, on the same seed and window
+                    ours = rlgrad_run("ppo-cnn", args.env, seed, args.sb3_steps, Path(scratch), evaluate=False)
+                    theirs = sb3_run(args.sb3_python, args.env, seed, args.sb3_steps, evaluate=False)
+                    side.append({"seed": seed, "steps": args.sb3_steps, "rlgrad_sps": ours["sps"],
+                                 "sb3_sps": theirs["sps"]})
+                    print(f"side by side seed {seed}: rlgrad {ours['sps']:,.0f} steps/s, SB3 {theirs['sps']:,.0f}",
+                          flush=True)
+                saved["side_by_side"] = side
+                if args.sb3_full:
+                    saved["sb3_full"] = [sb3_run(args.sb3_python, args.env, seed, args.budget, evaluate=True)
+                                         for seed in seeds]
+        args.out.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(saved, indent=1))
+    plot(saved, args.out)
+    (args.out / "minatar.md").write_text(markdown(saved))
+    print(markdown(saved))
+
+
+if __name__ == "__main__":
+    main()

@@ -14,7 +14,7 @@ BENCH_STAMP := $(BENCH_VENV)/.installed-stamp
 COMMA := ,
 
 .DEFAULT_GOAL := help
-.PHONY: help setup lock test-latest train test test-fast smoke lint typecheck docs check bench bench-venv bench-compare bench-zoo clean
+.PHONY: help setup lock test-latest train test test-fast smoke lint typecheck docs check bench bench-venv bench-compare bench-zoo bench-pixels clean
 
 help: ## list the targets
 	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  make %-10s %s\n", $$1, $$2}'
@@ -109,6 +109,9 @@ COMPARE_ALGO ?= a2c
 bench-compare: setup bench-venv ## rlgrad vs Stable-Baselines3 side by side, A2C (COMPARE_ALGO=ppo: PPO) (several minutes)
 	# rlgrad runs in .venv, SB3 in .venv-bench.
 	$(BIN)/python benchmarks/compare.py --algo $(COMPARE_ALGO) --sb3-python $(BENCH_VENV)/bin/python
+
+bench-pixels: setup bench-venv ## MinAtar from pixels: CNN PPO over 3 seeds, the MLP control, SB3 side by side (about an hour)
+	$(BIN)/python benchmarks/pixels.py --seeds 3 --variants ppo-cnn ppo-mlp --random --sb3-python $(BENCH_VENV)/bin/python
 
 clean: ## remove outputs and caches (keeps .venv)
 	rm -rf outputs multirun site docs/benchmarks/results .pytest_cache .ruff_cache

@@ -55,6 +55,7 @@ nav:
   - Algorithms:
       - algorithms/index.md   # the hook lists every page of docs/algorithms/ here
   - Recurrent policies: recurrent.md
+  - Image observations: images.md
   - Environments and presets: environments.md
   - Evaluate, report, export: commands.md
   - Tracking and sweeps:

@@ -181,3 +181,20 @@ def test_smoke_runs_train_on_an_ale_game_and_a_minatar_game(tmp_path):
         assert result.returncode == 0, result.stderr
         assert summary_of(run_dir)["env_steps"] >= 256
         assert checkpoint.load(run_dir / "checkpoints" / "last.pt")["collector"]["obs"].dtype == torch.uint8
+
+
+def test_frames_train_with_a_recurrent_layer_and_in_a_sync_pair(tmp_path):
+    # A GRU between the CNN and the heads: the export takes (raw frames, state), checked on sequences.
+    recurrent = tmp_path / "gru"
+    train(compose_config(*SMOKE, *MINATAR, "model.recurrent=gru", "model.recurrent_hidden=16", "total_steps=256",
+                         "eval.episodes=1"), recurrent)
+    from rlgrad.commands.export import export_run
+
+    assert export_run(recurrent, format="torchscript", checkpoint="last").is_file()
+    # Two sync workers gather their collectors' byte frames and MinAtar games into one checkpoint.
+    pair = tmp_path / "sync"
+    train(compose_config(*SMOKE, *MINATAR, "parallel=sync", "parallel.workers=2", "total_steps=256",
+                         "eval.episodes=1"), pair)
+    payload = checkpoint.load(pair / "checkpoints" / "last.pt")
+    assert summary_of(pair)["env_steps"] >= 256
+    assert payload["collector"]["obs"].dtype == torch.uint8 and payload["env_state"] is not None

@@ -22,6 +22,8 @@ _ENV_ATTRS = ("state", "steps_beyond_terminated", "last_u", "steps", "prev_done"
 
 def _encode(value):
     if isinstance(value, np.ndarray):
+        if value.dtype in (np.uint16, np.uint32):  # (RandomState keys) torch's tensors of these do not pickle
+            return {"__ndarray__": torch.from_numpy(value.astype(np.int64)), "dtype": str(value.dtype)}
         return {"__ndarray__": torch.from_numpy(value.copy()), "dtype": str(value.dtype)}
     if isinstance(value, (np.floating, np.integer, np.bool_)):
         return value.item()

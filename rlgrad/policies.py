@@ -89,7 +89,8 @@ class PolicyNetwork(nn.Module):
         obs_dim = self.encoder.features if self.encoder is not None else int(cast(gym.spaces.Box, observation_space).shape[0])
         self.obs_dtype = stored_dtype(observation_space)  # how the collector stores them: uint8 frames stay bytes
         # A flat vector of bytes (flattened frames) reaches the trunk as floats in [0, 1], as a CNN's frames do.
-        self.obs_scale = integer_scale(observation_space) if self.encoder is None and self.obs_dtype == torch.uint8 \
+        self.obs_scale = integer_scale(cast(gym.spaces.Box, observation_space)) \
+            if self.encoder is None and self.obs_dtype == torch.uint8 \
             else None
         self.obs_norm = RunningNorm(obs_dim, cfg.obs_clip) if cfg.normalize_obs else None
         self.return_norm = RunningNorm((), reward_clip) if reward_clip is not None else None

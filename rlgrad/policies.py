@@ -78,9 +78,6 @@ class PolicyNetwork(nn.Module):
         # The actor's CNN (the critic's too when shared); None: a vector observation, read as it is.
         self.encoder: ConvEncoder | None = make_encoder(observation_space, cfg.encoder, dict(cfg.encoder_kwargs))
         self.critic_encoder: ConvEncoder | None = None
-        if self.encoder is not None and cfg.normalize_obs:
-            raise ConfigError("model.normalize_obs=true standardizes vector observations; image frames are scaled to "
-                              "[0, 1] inside the CNN: drop model.normalize_obs")
         if self.encoder is not None and self.has_critic and not self.shared:
             self.critic_encoder = make_encoder(observation_space, cfg.encoder, dict(cfg.encoder_kwargs))
         if self.encoder is None and not cfg.hidden and cfg.recurrent == "none":
@@ -88,6 +85,9 @@ class PolicyNetwork(nn.Module):
                               "widths, for example model.hidden=[64,64]")
         obs_dim = self.encoder.features if self.encoder is not None else int(cast(gym.spaces.Box, observation_space).shape[0])
         self.obs_dtype = stored_dtype(observation_space)  # how the collector stores them: uint8 frames stay bytes
+        if self.obs_dtype == torch.uint8 and cfg.normalize_obs:
+            raise ConfigError("model.normalize_obs=true standardizes float observations; frames of bytes are scaled to "
+                              "[0, 1] inside the model: drop model.normalize_obs")
         # A flat vector of bytes (flattened frames) reaches the trunk as floats in [0, 1], as a CNN's frames do.
         self.obs_scale = integer_scale(cast(gym.spaces.Box, observation_space)) \
             if self.encoder is None and self.obs_dtype == torch.uint8 \

@@ -159,9 +159,9 @@ def test_a_minatar_ppo_run_keeps_bytes_resumes_exactly_and_exports_raw_frames(tm
     ("env=atari", "env.atari.frame_stack=0"),
 ], ids=["image-mlp", "vector-cnn", "vector-stack", "atari-on-cartpole", "image-normalize", "kernel-too-big",
         "no-frames"])
-def test_bad_image_inputs_end_in_one_line_and_write_nothing(tmp_path, args):
+def test_bad_image_inputs_end_in_one_line_and_write_nothing(tmp_path, args, capsys):
     run_dir = tmp_path / "run"
-    result = run_cli("train", *args, "total_steps=64", f"hydra.run.dir={run_dir}", cwd=tmp_path)
+    result = run_main(capsys, "train", *args, "total_steps=64", f"hydra.run.dir={run_dir}")
     assert result.returncode == 2, result.stderr
     lines = result.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("rlgrad: error:"), result.stderr

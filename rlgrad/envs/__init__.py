@@ -19,7 +19,7 @@ def resolve_vectorization(cfg: EnvConfig) -> str:
     it is installed, has the env and takes every ``env.kwargs``, else sync. Other values are kept.
 
     Cheap: envpool is imported (once) only when the env is one of gymnasium's own without a
-    numpy-vectorized implementation.
+    numpy-vectorized implementation, or an ALE game under ``env=atari``.
     """
     if cfg.vectorization != "auto":
         return cfg.vectorization
@@ -72,9 +72,10 @@ def make_vec_env(cfg: EnvConfig, num_envs: int, render_mode: str | None = None) 
     if render_mode is not None:
         kwargs["render_mode"] = render_mode
     makers = [_wrapper_maker(cls, options) for cls, options in wrappers]
-    if cfg.atari.preprocess:  # the preprocessing first, then env.wrappers over it
+    if cfg.atari.preprocess:  # the preprocessing first (its time limit in agent steps), then env.wrappers over it
+        kwargs.pop("max_episode_steps", None)
         kwargs.update(_atari().make_kwargs(cfg.atari, spec))
-        makers = [*_atari().wrappers(cfg.atari), *makers]
+        makers = [*_atari().wrappers(cfg.atari, cfg.max_episode_steps), *makers]
     if makers:
         kwargs["wrappers"] = makers
     try:
@@ -145,10 +146,11 @@ def make_env(cfg: EnvConfig, render_mode: str | None = None) -> gym.Env:
         kwargs["render_mode"] = render_mode
     if cfg.atari.preprocess:
         _atari().check_atari_id(cfg.id, spec)
+        kwargs.pop("max_episode_steps", None)  # counted in agent steps, around the preprocessing
         kwargs.update(_atari().make_kwargs(cfg.atari, spec))
     env = gym.make(cfg.id, **kwargs)
     if cfg.atari.preprocess:
-        (preprocess,) = _atari().wrappers(cfg.atari)
+        (preprocess,) = _atari().wrappers(cfg.atari, cfg.max_episode_steps)
         env = preprocess(env)
     for cls, options in env_wrappers(cfg):
         env = _wrapper_maker(cls, options)(env)

@@ -90,15 +90,18 @@ def needs_fire(env: gym.Env) -> bool:
     return len(meanings) >= 3 and meanings[1] == "FIRE"
 
 
-def wrappers(cfg: AtariConfig):
-    """The preprocessing, one callable per wrapper, for gymnasium's vector env (``wrappers=``)."""
+def wrappers(cfg: AtariConfig, max_episode_steps: int | None = None):
+    """The preprocessing, one callable per wrapper, for gymnasium's vector env (``wrappers=``).
+    ``max_episode_steps`` (``env.max_episode_steps``) counts agent steps, so its ``TimeLimit`` wraps the
+    preprocessing: ``gymnasium.make``'s would count the raw frames, no-ops at reset included."""
     def preprocess(env: gym.Env) -> gym.Env:
         env = gym.wrappers.AtariPreprocessing(env, noop_max=cfg.noop_max, frame_skip=cfg.frame_skip,
                                               screen_size=cfg.screen_size, terminal_on_life_loss=False,
                                               grayscale_obs=True, scale_obs=False)
         if cfg.fire_reset and needs_fire(env):
             env = FireReset(env)
-        return gym.wrappers.FrameStackObservation(env, cfg.frame_stack)
+        env = gym.wrappers.FrameStackObservation(env, cfg.frame_stack)
+        return env if max_episode_steps is None else gym.wrappers.TimeLimit(env, max_episode_steps)
     return [preprocess]
 
 

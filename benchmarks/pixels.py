@@ -67,9 +67,26 @@ def sb3_main(argv: list[str]) -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--steps", type=int, required=True)
     parser.add_argument("--evaluate", action="store_true")
+    parser.add_argument("--atari", action="store_true", help="an ALE game: SB3's AtariWrapper, the zoo's settings")
     parser.add_argument("--out", type=Path, required=True)
     args = parser.parse_args(argv)
     minatar.gym.register_envs()
+    if args.atari:
+        import ale_py
+        from stable_baselines3.common.env_util import make_atari_env
+        from stable_baselines3.common.vec_env import VecFrameStack
+
+        gym.register_envs(ale_py)
+        # rl-zoo's hyperparams/ppo.yml atari entry (what tuned/ppo_atari.yaml holds): CnnPolicy (the Nature CNN)
+        envs = VecFrameStack(make_atari_env(args.env, n_envs=8, seed=args.seed), n_stack=4)
+        model = PPO("CnnPolicy", envs, n_steps=128, n_epochs=4, batch_size=256, learning_rate=lambda p: p * 2.5e-4,
+                    clip_range=lambda p: p * 0.1, vf_coef=0.5, ent_coef=0.01, seed=args.seed, verbose=0)
+        start = time.perf_counter()
+        model.learn(total_timesteps=args.steps)
+        seconds = time.perf_counter() - start
+        args.out.write_text(json.dumps({"env": args.env, "seed": args.seed, "steps": model.num_timesteps,
+                                        "seconds": seconds, "sps": model.num_timesteps / seconds}))
+        return
 
     class MinAtarCNN(BaseFeaturesExtractor):
         """rlgrad's small CNN (rlgrad/encoders.py MINATAR): 16 3x3/1, then 128 units, ReLUs; HWC in."""
@@ -148,12 +165,25 @@ def random_return(env_id: str, episodes: int = 500) -> float:
     return float(np.mean(totals))
 
 
-def sb3_run(python: str, env_id: str, seed: int, steps: int, evaluate: bool) -> dict:
+def sb3_run(python: str, env_id: str, seed: int, steps: int, evaluate: bool, atari: bool = False) -> dict:
     with tempfile.TemporaryDirectory() as scratch:
         out = Path(scratch) / "sb3.json"
         subprocess.run([python, __file__, "sb3", "--env", env_id, "--seed", str(seed), "--steps", str(steps),
-                        "--out", str(out), *(["--evaluate"] if evaluate else [])], check=True)
+                        "--out", str(out), *(["--evaluate"] if evaluate else []), *(["--atari"] if atari else [])],
+                       check=True)
         return json.loads(out.read_text())
+
+
+def atari_sps(env_id: str, seed: int, steps: int, vectorization: str, scratch: Path) -> float:
+    """rlgrad's PPO preset on an ALE game (tuned/ppo_atari.yaml), training steps/s over ``steps``."""
+    sys.path.insert(0, str(ROOT))
+    from rlgrad.config.compose import compose_config
+    from rlgrad.run import train
+
+    overrides = ["algo=ppo", "env=atari", f"env.id={env_id}", f"env.vectorization={vectorization}", f"seed={seed}",
+                 f"total_steps={steps}", "eval.every_steps=0", "eval.episodes=1", "env.max_episode_steps=2000",
+                 "checkpoint.every_steps=0", "progress=none"]
+    return train(compose_config(*overrides), scratch / f"atari-{vectorization}-{seed}")["train_sps"]
 
 
 def markdown(saved: dict) -> str:
@@ -190,6 +220,17 @@ def markdown(saved: dict) -> str:
                          f"{s['rlgrad_sps'] / s['sb3_sps']:.2f}x |")
         ratios = [s["rlgrad_sps"] / s["sb3_sps"] for s in side]
         lines += ["", f"Median ratio {statistics.median(ratios):.2f}x, worst {min(ratios):.2f}x."]
+    atari = saved.get("atari_side_by_side", [])
+    if atari:
+        lines += ["", f"Atari ({atari[0]['env']}), PPO with rl-zoo's Atari settings and the Nature CNN on both sides, "
+                  f"{atari[0]['steps']:,} env steps each, alternating (rlgrad: tuned/ppo_atari.yaml on gymnasium's "
+                  "wrappers (sync) and on envpool; SB3: make_atari_env + VecFrameStack):", "",
+                  "| seed | rlgrad sync steps/s | rlgrad envpool steps/s | SB3 steps/s | sync / SB3 | envpool / SB3 |",
+                  "|---|---|---|---|---|---|"]
+        for a in atari:
+            lines.append(f"| {a['seed']} | {a['rlgrad_sync_sps']:,.0f} | {a['rlgrad_envpool_sps']:,.0f} | "
+                         f"{a['sb3_sps']:,.0f} | {a['rlgrad_sync_sps'] / a['sb3_sps']:.2f}x | "
+                         f"{a['rlgrad_envpool_sps'] / a['sb3_sps']:.2f}x |")
     lines += ["", *(f"![{v}](minatar_{v}.png)" for v in sorted({r['variant'] for r in rows})), ""]
     return "\n".join(lines)
 
@@ -229,6 +270,9 @@ def main() -> None:
     parser.add_argument("--sb3-steps", type=int, default=100_000, help="the side-by-side window, env steps")
     parser.add_argument("--sb3-full", action="store_true", help="also whole SB3 runs at --budget, evaluated")
     parser.add_argument("--random", action="store_true", help="measure random play's return")
+    parser.add_argument("--atari-steps", type=int, default=0, help="also time PPO on --atari-env side by side with "
+                        "SB3 (the zoo's Atari settings) over this many env steps per seed (needs --sb3-python)")
+    parser.add_argument("--atari-env", default="BreakoutNoFrameskip-v4")
     parser.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results")
     parser.add_argument("--replot", action="store_true")
     args = parser.parse_args()
@@ -261,6 +305,18 @@ def main() -> None:
                     print(f"side by side seed {seed}: rlgrad {ours['sps']:,.0f} steps/s, SB3 {theirs['sps']:,.0f}",
                           flush=True)
                 saved["side_by_side"] = side
+                if args.atari_steps:
+                    atari = []
+                    for seed in seeds:
+                        row = {"seed": seed, "steps": args.atari_steps, "env": args.atari_env}
+                        for backend in ("sync", "envpool"):
+                            row[f"rlgrad_{backend}_sps"] = atari_sps(args.atari_env, seed, args.atari_steps, backend,
+                                                                     Path(scratch))
+                        row["sb3_sps"] = sb3_run(args.sb3_python, args.atari_env, seed, args.atari_steps, False,
+                                                 atari=True)["sps"]
+                        atari.append(row)
+                        print(f"atari seed {seed}: {row}", flush=True)
+                    saved["atari_side_by_side"] = atari
                 if args.sb3_full:
                     saved["sb3_full"] = [sb3_run(args.sb3_python, args.env, seed, args.budget, evaluate=True)
                                          for seed in seeds]

@@ -60,7 +60,7 @@ BAD_TRAIN_ARGS = [
     (["trial_aggregate=median"], "trial_aggregate='median' is not allowed: choose one of mean, iqm, min"),
     (["env.wrappers=[FlatenObservation]"], "unknown env.wrappers entry 'FlatenObservation'"),
     (["algo.lr_schedule=cosine"], "algo.lr_schedule='cosine' is not allowed: choose one of constant, linear"),
-    (["hparams_search=a2c"], "unknown hparams_search 'a2c': choose one of a2c_cartpole"),
+    (["hparams_search=a2c"], "unknown hparams_search 'a2c': choose one of a2c_cartpole, ppo_cartpole"),
     (["parallel=mpi"], "unknown parallel 'mpi': choose one of async, none, sync"),
     (["parallel=async", "parallel.lr_scaling=sqrt"],
      "parallel.lr_scaling=sqrt scales the rate of averaged gradients (parallel=sync); async workers each apply "

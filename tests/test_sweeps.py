@@ -80,6 +80,9 @@ def test_hparams_search_config_sets_a_seeded_tpe_sweeper():
     assert sweeper.direction == "maximize" and sweeper.n_trials >= 1
     assert cfg.optimized_metric == "best_eval_return" and cfg.hydra.mode.name == "MULTIRUN"
     assert {"algo.lr", "algo.n_steps", "env.num_envs", "algo.gae_lambda"} <= set(sweeper.params)
+    ppo = compose_with_hydra("hparams_search=ppo_cartpole")  # PPO's: its own keys, its own study
+    assert ppo.algo.name == "ppo" and ppo.hydra.sweeper.study_name == "ppo_cartpole"
+    assert {"algo.n_epochs", "algo.clip_range"} <= set(ppo.hydra.sweeper.params)
 
 
 @pytest.mark.parametrize("launcher", ["submitit_slurm", "slurm"])

@@ -174,6 +174,13 @@ class PPO(ActorCritic):
             advantages, targets = returns.gae(self.learning_rewards(batch), all_values[:T], all_values[1:],
                                               batch.terminated, batch.done, cfg.gamma, cfg.gae_lambda)
             self.explained_variance = float(losses.explained_variance(all_values[:T], targets, mask=batch.valid))
+        flat = {"obs": batch.obs[:T].flatten(0, 1), "actions": batch.actions.flatten(0, 1),
+                "old_log_probs": old_log_probs, "old_values": all_values[:T].flatten(),
+                "advantages": advantages.flatten(), "targets": targets.flatten(), "valid": batch.valid.flatten()}
+        recurrent = self.policy.recurrent
+        if size == 1 and not recurrent:  # one process: an epoch is one permutation, its minibatches slices of it
+            yield from self._local_minibatches(flat, T * N, advantages.dtype)
+            return
         mine = global_rows(T, N * size, rank, N)
         # Every rank's advantages and valid flags, in global order: one sum over the world per update.
         shared = torch.zeros(2, rows, dtype=torch.float64)
@@ -184,10 +191,6 @@ class PPO(ActorCritic):
         all_advantages, all_valid = shared[0].to(advantages.dtype), shared[1] > 0.5
         owner = torch.full((rows,), -1, dtype=torch.long)
         owner[mine] = torch.arange(T * N)  # global row -> this rank's local row (-1: another rank's)
-        flat = {"obs": batch.obs[:T].flatten(0, 1), "actions": batch.actions.flatten(0, 1),
-                "old_log_probs": old_log_probs, "old_values": all_values[:T].flatten(),
-                "advantages": advantages.flatten(), "targets": targets.flatten(), "valid": batch.valid.flatten()}
-        recurrent = self.policy.recurrent
         for _ in range(cfg.n_epochs):
             self.epochs += 1
             for chosen, columns in self._cuts(T, N * size, recurrent):
@@ -207,6 +210,26 @@ class PPO(ActorCritic):
                 yield Minibatch(obs, flat["actions"][local], flat["old_log_probs"][local],
                                 flat["old_values"][local], adv, flat["targets"][local],
                                 valid.to(advantages.dtype) * (size / count), starts, state)
+
+    def _local_minibatches(self, flat: dict[str, Tensor], rows: int, dtype: torch.dtype) -> Iterator[Minibatch]:
+        """A single process's minibatches: each epoch's rows gathered once in the permutation's
+        order, then cut into contiguous slices (views). The same rows, values and order as the
+        general path's per-minibatch gathers, so the same steps, at a fraction of the indexing."""
+        cfg = self.cfg
+        for _ in range(cfg.n_epochs):
+            self.epochs += 1
+            order = torch.randperm(rows, generator=self.generator)
+            epoch = {name: value[order] for name, value in flat.items()}
+            for start in range(0, rows, cfg.batch_size):
+                cut = slice(start, start + cfg.batch_size)
+                valid = epoch["valid"][cut]
+                count = valid.sum().clamp_min(1).to(dtype)
+                adv = epoch["advantages"][cut]
+                if cfg.normalize_advantages:
+                    mean, std = returns.masked_moments(adv, valid)
+                    adv = (adv - mean) / (std + 1e-8)
+                yield Minibatch(epoch["obs"][cut], epoch["actions"][cut], epoch["old_log_probs"][cut],
+                                epoch["old_values"][cut], adv, epoch["targets"][cut], valid.to(dtype) * (1 / count))
 
     def _cuts(self, T: int, world_envs: int, recurrent: bool) -> Iterator[tuple[Tensor, Tensor | None]]:
         """One epoch's minibatches as (global rows, global env columns or None): shuffled rows, or

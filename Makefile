@@ -66,7 +66,7 @@ test-fast: setup ## the test suite without the slow learning checks
 
 smoke: setup ## a few-second run of every algorithm
 	for algo in reinforce a2c nstep da2c ppo; do $(BIN)/rlgrad train algo=$$algo experiment=smoke || exit 1; done
-	$(BIN)/rlgrad train algo=ppo env=minatar experiment=smoke
+	$(BIN)/rlgrad train algo=ppo env=minatar experiment=smoke algo.batch_size=64
 	$(BIN)/rlgrad train algo=reinforce parallel=async experiment=smoke
 
 lint: setup ## ruff

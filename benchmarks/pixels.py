@@ -225,12 +225,12 @@ def markdown(saved: dict) -> str:
         lines += ["", f"Atari ({atari[0]['env']}), PPO with rl-zoo's Atari settings and the Nature CNN on both sides, "
                   f"{atari[0]['steps']:,} env steps each, alternating (rlgrad: tuned/ppo_atari.yaml on gymnasium's "
                   "wrappers (sync) and on envpool; SB3: make_atari_env + VecFrameStack):", "",
-                  "| seed | rlgrad sync steps/s | rlgrad envpool steps/s | SB3 steps/s | sync / SB3 | envpool / SB3 |",
-                  "|---|---|---|---|---|---|"]
+                  "| seed | rlgrad sync steps/s | rlgrad envpool steps/s | SB3 steps/s | sync / SB3 | envpool / SB3 | "
+                  "load average at its start |", "|---|---|---|---|---|---|---|"]
         for a in atari:
             lines.append(f"| {a['seed']} | {a['rlgrad_sync_sps']:,.0f} | {a['rlgrad_envpool_sps']:,.0f} | "
                          f"{a['sb3_sps']:,.0f} | {a['rlgrad_sync_sps'] / a['sb3_sps']:.2f}x | "
-                         f"{a['rlgrad_envpool_sps'] / a['sb3_sps']:.2f}x |")
+                         f"{a['rlgrad_envpool_sps'] / a['sb3_sps']:.2f}x | {a.get('load', float('nan')):.1f} |")
     lines += ["", *(f"![{v}](minatar_{v}.png)" for v in sorted({r['variant'] for r in rows})), ""]
     return "\n".join(lines)
 
@@ -267,7 +267,8 @@ def main() -> None:
     parser.add_argument("--first-seed", type=int, default=0)
     parser.add_argument("--budget", type=int, default=2_000_000)
     parser.add_argument("--sb3-python", default=None, help="an interpreter with stable-baselines3 and minatar")
-    parser.add_argument("--sb3-steps", type=int, default=100_000, help="the side-by-side window, env steps")
+    parser.add_argument("--sb3-steps", type=int, default=100_000, help="the MinAtar side-by-side window, env steps "
+                        "(0: none)")
     parser.add_argument("--sb3-full", action="store_true", help="also whole SB3 runs at --budget, evaluated")
     parser.add_argument("--random", action="store_true", help="measure random play's return")
     parser.add_argument("--atari-steps", type=int, default=0, help="also time PPO on --atari-env side by side with "
@@ -279,8 +280,9 @@ def main() -> None:
     path = args.out / "minatar.json"
     saved = json.loads(path.read_text()) if path.is_file() else {}
     if not args.replot:
-        saved["machine"] = (f"{os.cpu_count()} CPUs, {platform.machine()}, no GPU used, Python "
-                            f"{platform.python_version()}, load average {os.getloadavg()[0]:.1f} at the start")
+        if args.variants or args.sb3_steps or "machine" not in saved:  # the MinAtar runs' machine line
+            saved["machine"] = (f"{os.cpu_count()} CPUs, {platform.machine()}, no GPU used, Python "
+                                f"{platform.python_version()}, load average {os.getloadavg()[0]:.1f} at the start")
         seeds = list(range(args.first_seed, args.first_seed + args.seeds))
         if args.random:
             saved["random"] = random_return(args.env)
@@ -295,7 +297,7 @@ def main() -> None:
                 keep = [r for r in saved.get("runs", []) if (r["variant"], r["env"], r["budget"]) !=
                         (variant, args.env, args.budget)]
                 saved["runs"] = [*keep, *fresh]
-            if args.sb3_python:
+            if args.sb3_python and args.sb3_steps:
                 side = []
                 for seed in seeds:  # alternating: rlgrad, then SB3, on the same seed and window
                     ours = rlgrad_run("ppo-cnn", args.env, seed, args.sb3_steps, Path(scratch), evaluate=False)
@@ -305,10 +307,12 @@ def main() -> None:
                     print(f"side by side seed {seed}: rlgrad {ours['sps']:,.0f} steps/s, SB3 {theirs['sps']:,.0f}",
                           flush=True)
                 saved["side_by_side"] = side
+            if args.sb3_python:
                 if args.atari_steps:
                     atari = []
                     for seed in seeds:
-                        row = {"seed": seed, "steps": args.atari_steps, "env": args.atari_env}
+                        row = {"seed": seed, "steps": args.atari_steps, "env": args.atari_env,
+                               "load": os.getloadavg()[0]}
                         for backend in ("sync", "envpool"):
                             row[f"rlgrad_{backend}_sps"] = atari_sps(args.atari_env, seed, args.atari_steps, backend,
                                                                      Path(scratch))

@@ -1,6 +1,8 @@
 """Image observations: the CNN encoders, uint8 frames end to end, the learning-only Atari signals
 (reward signs, life loss), MinAtar and ALE through the CLI, exact resume and export on raw frames."""
 
+import shutil
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -8,7 +10,7 @@ import torch
 
 from conftest import SMOKE, compose_config, learning_rows, run_cli, run_main, summary_of
 from rlgrad import checkpoint
-from rlgrad.build import build_agent
+from rlgrad.build import build_agent, build_policy
 from rlgrad.config.validate import load_config
 from rlgrad.encoders import ConvEncoder, choose_encoder, cnn_settings, image_layout
 from rlgrad.errors import ConfigError
@@ -83,13 +85,11 @@ def test_life_lost_is_a_drop_in_lives_that_does_not_end_the_game():
     assert life_lost(np.array([2, 2]), np.array([1, 0]), np.array([False, True])).tolist() == [True, False]
 
 
-def test_reward_signs_and_life_loss_reach_learning_only_and_frames_stay_bytes(compose_cfg):
+def test_reward_signs_and_life_loss_reach_learning_only_and_frames_stay_bytes():
     gym.register("tests/Lives-v0", entry_point=LivesEnv)
     envs = gym.make_vec("tests/Lives-v0", num_envs=1, vectorization_mode="sync")
     cfg = load_config(compose_config(*SMOKE, "env.id=tests/Lives-v0", "env.vectorization=sync", "model.hidden=[]",
                                      "model.encoder_kwargs={channels:[2],kernels:[3],strides:[1],features:8}"))
-    from rlgrad.build import build_policy
-
     policy = build_policy(cfg.model, envs.single_observation_space, envs.single_action_space, cfg.algo)
     collector = Collector(envs, policy, seed=0, device=torch.device("cpu"), clip_reward=True,
                           terminal_on_life_loss=True)
@@ -120,8 +120,6 @@ def test_a_minatar_ppo_run_keeps_bytes_resumes_exactly_and_exports_raw_frames(tm
     collector = checkpoint.load(periodic[0])["collector"]
     assert collector["obs"].dtype == torch.uint8 and (collector["episode_length"] > 0).any()  # mid-game
     stopped = tmp_path / "stopped"
-    import shutil
-
     shutil.copytree(full, stopped)
     shutil.copy(periodic[0], stopped / "checkpoints" / "last.pt")
     result = run_main(capsys, "train", f"resume={stopped}")

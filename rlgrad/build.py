@@ -13,6 +13,7 @@ its actions from its own stream (:func:`rank_seed`); evaluation ``k`` reseeds it
 from __future__ import annotations
 
 import math
+import os
 import random
 from dataclasses import dataclass
 
@@ -69,6 +70,14 @@ def env_seed(seed: int, rank: int, num_envs: int) -> int:
 def eval_seed(seed: int, index: int) -> int:
     """The seed of evaluation number ``index`` (its env ``i`` gets this plus ``i``)."""
     return _derived_seed(EVAL_STREAM, seed, index)
+
+
+def torch_threads(config: TrainConfig) -> int:
+    """``torch_threads``, with 0 resolved: the machine's cores shared among the run's processes."""
+    if config.torch_threads:
+        return config.torch_threads
+    processes = config.parallel.workers if config.parallel.mode != "none" else 1
+    return max(1, (os.cpu_count() or 1) // processes)
 
 
 def build_optimizer(cfg: AlgoConfig, params, state=None, lr: float | None = None) -> Optimizer:

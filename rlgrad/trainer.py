@@ -29,6 +29,7 @@ from rlgrad.build import (
     eval_seed,
     resolve_device,
     scaled_lr,
+    torch_threads,
 )
 from rlgrad.checkpoint import CheckpointRotation, continue_command
 from rlgrad.checkpoint import load as load_checkpoint
@@ -359,7 +360,7 @@ class Trainer:
 def build_trainer(config: TrainConfig, run_dir: Path, world: World | None = None, on_summary=None) -> Trainer:
     """This process's learner (its agent, optimizer and world) under a trainer for ``run_dir``."""
     world = world or LocalWorld()
-    torch.set_num_threads(config.torch_threads)
+    torch.set_num_threads(torch_threads(config))
     agent = build_agent(config, world.rank, resolve_device(config.device))
     lr = scaled_lr(config, world.size)
     learner = Learner(agent, build_optimizer(config.algo, agent.policy.parameters(), lr=lr), config.algo.max_grad_norm,

@@ -163,3 +163,13 @@ def test_interpolations_see_the_values_that_follow_from_the_env():
     assert split.wandb.group == "Acrobot-v1"
     # The same through the Python API's partial mappings.
     assert load_config({"env": {"id": "Acrobot-v1"}, "wandb": {"group": "${env.name}"}}).wandb.group == "acrobot"
+
+
+def test_torch_threads_zero_shares_the_machines_cores_among_the_runs_processes(monkeypatch):
+    from rlgrad.build import torch_threads
+
+    monkeypatch.setattr("os.cpu_count", lambda: 8)
+    assert torch_threads(load_config(compose_config("torch_threads=0"))) == 8
+    assert torch_threads(load_config(compose_config("torch_threads=0", "parallel=sync", "parallel.workers=2"))) == 4
+    assert torch_threads(load_config(compose_config("torch_threads=3"))) == 3
+    assert load_config(compose_config("algo=ppo", "env=minatar")).torch_threads == 0  # the CNN presets use them

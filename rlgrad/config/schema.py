@@ -301,8 +301,9 @@ class TrainConfig:
                            example="stop_return=solved")
     log_every_steps: int = key(2000, "env steps between rows of metrics.csv (and TensorBoard points)",
                                example="log_every_steps=500")
-    torch_threads: int = key(1, "small nets run fastest on one thread; also keeps sweeps from oversubscribing",
-                             example="torch_threads=2")
+    torch_threads: int = key(1, "torch's CPU threads per process: small nets run fastest on one (it also keeps "
+                             "sweeps from oversubscribing); 0: the machine's cores shared among the run's processes "
+                             "(CNN presets: their convolutions gain from them)", example="torch_threads=2")
     device: str = key("cpu", "cpu | cuda | auto", choices=("cpu", "cuda", "auto"), example="device=auto")
     resume: str | None = key(None, "a run directory to continue",
                              example="resume=outputs/a2c-cartpole/2026-01-01_12-00-00-000000")

@@ -243,7 +243,7 @@ def check_values(config: TrainConfig) -> None:
         raise ConfigError(f"resume= continues one run, not a trial of trial_seeds={config.trial_seeds}: "
                           "resume each of its seed_<s> directories")
     need(config.log_every_steps >= 1, "log_every_steps", config.log_every_steps, ">= 1")
-    need(config.torch_threads >= 1, "torch_threads", config.torch_threads, ">= 1")
+    need(config.torch_threads >= 0, "torch_threads", config.torch_threads, ">= 1, or 0 for the machine's cores")
     need(config.eval.every_steps >= 0, "eval.every_steps", config.eval.every_steps, ">= 0 (0: only at the end)")
     need(config.eval.episodes >= 1, "eval.episodes", config.eval.episodes, ">= 1")
     need(config.checkpoint.every_steps >= 0, "checkpoint.every_steps", config.checkpoint.every_steps,

@@ -37,6 +37,7 @@ from rlgrad.build import (
     build_policy,
     resolve_device,
     seed_everything,
+    torch_threads,
 )
 from rlgrad.config.schema import TrainConfig
 from rlgrad.envs import env_spaces
@@ -59,7 +60,7 @@ def _worker(rank: int, nprocs: int, link: WorkerLink, config: TrainConfig, polic
     stopping: list[int] = []
     for signum in STOP_SIGNALS:
         signal.signal(signum, lambda s, _f: stopping.append(s))
-    torch.set_num_threads(config.torch_threads)
+    torch.set_num_threads(torch_threads(config))
     agent = build_agent(config, rank, torch.device("cpu"), policy=policy)
     try:
         optimizer = build_optimizer(config.algo, policy.parameters(), state=optimizer_state)
@@ -103,7 +104,7 @@ class HogwildLearner:
         self.policy = build_policy(config.model, observation_space, action_space, config.algo)
         self.policy.share_memory()
         self.optimizer = build_optimizer(config.algo, self.policy.parameters())
-        method = start_method(config.parallel.start_method, "cpu", config.torch_threads,
+        method = start_method(config.parallel.start_method, "cpu", torch_threads(config),
                               other_threads(trackers=config.logger.mlflow or config.logger.wandb))
         ctx = mp.get_context(method)
         self.global_steps = ctx.Value("q", 0)

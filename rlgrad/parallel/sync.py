@@ -23,7 +23,7 @@ import torch.distributed as dist
 import torch.multiprocessing as mp
 
 from rlgrad import rundir
-from rlgrad.build import resolve_device
+from rlgrad.build import resolve_device, torch_threads
 from rlgrad.config.schema import TrainConfig, to_container
 from rlgrad.errors import RunInterrupted, WorkerFailed
 from rlgrad.parallel.sync_world import SharedSlots, SyncWorld, init_local, init_shared
@@ -76,7 +76,7 @@ def launch(config: TrainConfig, run_dir: Path, resume_payload: dict | None = Non
     workers = config.parallel.workers
     on_failure = None
     device_type = resolve_device(config.device).type
-    method = start_method(config.parallel.start_method, device_type, config.torch_threads, other_threads())
+    method = start_method(config.parallel.start_method, device_type, torch_threads(config), other_threads())
     rendezvous: SharedSlots | int  # what the ranks meet through: shared memory, or the TCP store's port
     if device_type == "cpu":
         rendezvous = SharedSlots.create(workers, mp.get_context(method))

@@ -28,7 +28,6 @@ from torch.nn import functional as F
 
 from rlgrad.errors import ConfigError
 
-ENCODERS = ("auto", "mlp", "cnn")
 LAYOUTS = ("auto", "hwc", "chw")
 NATURE = {"channels": [32, 64, 64], "kernels": [8, 4, 3], "strides": [4, 2, 1], "features": 512}
 MINATAR = {"channels": [16], "kernels": [3], "strides": [1], "features": 128}

@@ -108,7 +108,7 @@ class EnvConfig:
 
 
 ACTIVATIONS = ("tanh", "relu", "leaky_relu", "elu", "gelu")  # rlgrad.policies maps each to its module
-ENCODERS = ("auto", "mlp", "cnn")  # model.encoder (rlgrad.encoders)
+ENCODERS = ("auto", "mlp", "cnn")  # model.encoder (rlgrad.encoders.choose_encoder)
 RECURRENT = ("none", "lstm", "gru")  # model.recurrent (rlgrad.recurrent.KINDS, and none)
 
 

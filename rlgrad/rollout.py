@@ -17,7 +17,8 @@ A recurrent policy's state (``model.recurrent``) is carried here, one row per en
 after each autoreset row, whose observation is the reset one), where the policy reads the initial
 state. The autoreset row itself still reads the ended episode's state: its only use is V of that
 episode's final observation, a truncation's bootstrap. Each rollout keeps the state it started
-with (``initial_state``), so the update replays every env's sequence from there.
+with (``initial_state``), so the update replays every env's sequence from there, and the state
+before each step (``states``), where PPO replays pieces of the sequences (``algo.sequence_length``).
 """
 
 from __future__ import annotations
@@ -66,6 +67,9 @@ class Rollout:
     episodes: EpisodeStats
     starts: Tensor | None = None  # [T + 1, N] bool: obs[t] is the first observation of an episode
     initial_state: Tensor | None = None  # [N, state_size]: a recurrent policy's state before obs[0]
+    # [T, N, state_size]: the state each env held before acting on obs[t] (states[0] is initial_state),
+    # where PPO's algo.sequence_length replays pieces of a column from their own first state.
+    states: Tensor | None = None
 
     def new_observations(self) -> Tensor:
         """The observations this rollout brought (obs[0] came with the previous one), as rows."""
@@ -190,6 +194,8 @@ class Collector:
         starts = np.empty((T + 1, N), dtype=bool)
         starts[0] = self.episode_start
         initial_state = None if self.state is None else self.state.clone()
+        states = None if self.state is None else torch.empty((T,) + self.state.shape, dtype=self.state.dtype,
+                                                               device=self.device)
         stats = EpisodeStats()
         obs[0] = self.obs
         with torch.inference_mode():
@@ -200,6 +206,7 @@ class Collector:
                 if every > 0 and t > 0 and t % every == 0:
                     exploration = self.policy.exploration_noise(N)
                 if self.state is not None:
+                    states[t] = self.state
                     actions[t], self.state = self.policy.act_with_state(
                         obs[t], self.state, torch.from_numpy(starts[t]).to(self.device), exploration=exploration)
                 else:
@@ -227,6 +234,7 @@ class Collector:
             episodes=stats,
             starts=torch.from_numpy(starts).to(self.device),
             initial_state=initial_state,
+            states=states,
         )
 
     def _track_episodes(self, reward: np.ndarray, done: np.ndarray, valid: np.ndarray, stats: EpisodeStats) -> None:

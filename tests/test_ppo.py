@@ -102,7 +102,10 @@ def test_one_ppo_epoch_on_one_whole_minibatch_is_the_a2c_update(normalize):
     assert torch.equal(start, params(ppo_policy))
     a2c_terms, ppo_terms = a2c.update().terms, ppo.update().terms
     assert (params(a2c_policy) - start).abs().max() > 1e-3  # a real step
-    torch.testing.assert_close(params(ppo_policy), params(a2c_policy), atol=1e-6, rtol=0)
+    # Up to rounding: the two losses sum in other orders, and Adam's first step, lr * g / (|g| + eps),
+    # magnifies a gradient's last bits where g is near eps (a 1.2e-6 difference seen with torch's
+    # threads set otherwise by an earlier test in the same process).
+    torch.testing.assert_close(params(ppo_policy), params(a2c_policy), atol=1e-5, rtol=0)
     assert ppo_terms["gradient_steps"] == 1 and ppo_terms["clip_fraction"] == 0.0
     # (the policy losses' values differ, -A log pi against -A pi / pi_old; their gradients do not)
     for name in ("value_loss", "entropy", "grad_norm"):

@@ -13,11 +13,14 @@ valid rows, so the averaged gradient is the gradient of the whole minibatch: W s
 the steps one process takes on the concatenated rollout. Per-minibatch advantage normalization
 uses the global minibatch too (the ranks share their advantages once per update).
 
-With a recurrent policy (``model.recurrent``) a minibatch holds whole env columns: the permutation
-is over the ``W x N`` global env columns, a minibatch of ``batch_size`` rows is
-``batch_size / n_steps`` columns (so ``batch_size`` must be a multiple of ``n_steps``), and each
-column is replayed as one sequence from the state its env had at the rollout's start, never cut
-inside. Each rank replays its own columns of the minibatch.
+With a recurrent policy (``model.recurrent``) a minibatch holds whole sequences: each env's
+column of the rollout is cut into pieces of ``sequence_length`` steps (``n_steps`` unless set:
+the whole column), the permutation is over the ``W x N x n_steps / sequence_length`` global
+pieces, and a minibatch of ``batch_size`` rows is ``batch_size / sequence_length`` of them (so
+``batch_size`` must be a multiple of it). Each piece is replayed as one sequence from the state
+its env had before the piece's first step, as the collector recorded it (for a whole column, the
+state at the rollout's start), reset at the episode starts inside. Each rank replays its own
+pieces of the minibatch.
 """
 
 from __future__ import annotations
@@ -59,8 +62,13 @@ class PPOConfig(ActorCriticConfig):
     normalize_advantages: bool = key(True, "standardize the advantages over each minibatch's valid rows")
     n_epochs: int = key(10, "passes over the rollout per update")
     batch_size: int = key(64, "rows of the global rollout (n_steps x env.num_envs x workers) per minibatch; "
-                          "it must divide the rollout (with model.recurrent, whole env sequences: batch_size / "
-                          "n_steps of them, so a multiple of n_steps)")
+                          "it must divide the rollout (with model.recurrent, whole sequences: batch_size / "
+                          "sequence_length of them, so a multiple of sequence_length)")
+    sequence_length: int | None = key(None, "model.recurrent: the steps of each replayed sequence; env columns are "
+                                      "cut into pieces of this length, each replayed from the state recorded before "
+                                      "its first step (it must divide n_steps); null: n_steps, whole columns",
+                                      example="algo=ppo model.recurrent=lstm algo.n_steps=1024 "
+                                              "algo.sequence_length=64 algo.batch_size=64")
     clip_range: float = key(0.2, "the probability ratio is clipped to [1 - clip_range, 1 + clip_range]")
     clip_range_schedule: str = key("constant", "constant | linear (from clip_range down to 0 at total_steps, "
                                    "the zoo's lin_<clip>)", choices=("constant", "linear"))
@@ -77,17 +85,32 @@ class PPOConfig(ActorCriticConfig):
             need(self.clip_range_vf > 0, "algo.clip_range_vf", self.clip_range_vf, "> 0, or null for no value clipping")
         if self.target_kl is not None:
             need(self.target_kl > 0, "algo.target_kl", self.target_kl, "> 0, or null to run every epoch")
+        recurrent = config.model.recurrent != "none"
+        if self.sequence_length is not None:
+            if not recurrent:
+                raise ConfigError(f"algo.sequence_length={self.sequence_length} is for recurrent policies: set "
+                                  "model.recurrent=lstm|gru, or drop algo.sequence_length")
+            length = self.sequence_length
+            if length < 1 or self.n_steps % length:
+                fits = [d for d in (8, 16, 32, 64, 128) if self.n_steps % d == 0]
+                raise ConfigError(f"algo.sequence_length={length} is invalid: it must divide algo.n_steps={self.n_steps}"
+                                  f" (for example algo.sequence_length={fits[-1] if fits else self.n_steps}, or null)")
         check_batch_size(self.batch_size, self.n_steps * config.env.num_envs * config.parallel.workers,
-                         self.n_steps if config.model.recurrent != "none" else None)
+                         self.replayed_length(self.n_steps) if recurrent else None)
+
+    def replayed_length(self, n_steps: int) -> int:
+        """The steps of each sequence a recurrent minibatch replays."""
+        return n_steps if self.sequence_length is None else self.sequence_length
 
 
 def check_batch_size(batch_size: int, rollout: int, sequence: int | None = None) -> None:
     """``batch_size`` cuts the global rollout of ``rollout`` rows into whole minibatches; of whole
-    sequences of ``sequence`` rows (n_steps) for a recurrent policy."""
+    sequences of ``sequence`` rows (algo.sequence_length, else n_steps) for a recurrent policy."""
     if sequence is not None and batch_size % sequence:
         example = f" (for example algo.batch_size={max(sequence, rollout // 8 // sequence * sequence)})"
-        raise ConfigError(f"algo.batch_size={batch_size} is invalid with model.recurrent: a minibatch holds whole env "
-                          f"sequences of algo.n_steps={sequence} rows, so it must be a multiple of {sequence}{example}")
+        raise ConfigError(f"algo.batch_size={batch_size} is invalid with model.recurrent: a minibatch holds whole "
+                          f"sequences of {sequence} rows (algo.sequence_length, else algo.n_steps), so it must be a "
+                          f"multiple of {sequence}{example}")
     if batch_size < 1 or batch_size > rollout or rollout % batch_size:
         divisors = [d for d in (32, 64, 128, 256, 512, 1024) if rollout % d == 0 and d <= rollout]
         example = f" (for example algo.batch_size={divisors[0]})" if divisors else ""
@@ -107,14 +130,32 @@ def global_rows(num_steps: int, world_envs: int, rank: int, num_envs: int) -> Te
     return t * world_envs + rank * num_envs + n
 
 
-def column_rows(columns: Tensor, num_steps: int, world_envs: int) -> Tensor:
-    """The global rows of whole env columns (a recurrent minibatch), time-major: step ``t`` of
-    every column, then step ``t + 1``.
+def piece_rows(pieces: Tensor, length: int, per_column: int, world_envs: int) -> Tensor:
+    """The global rows of sequence pieces (a recurrent minibatch), time-major: step ``i`` of every
+    piece, then step ``i + 1``. Piece ``u`` is the ``u % per_column``-th stretch of ``length`` steps
+    of global env column ``u // per_column``.
 
-    >>> column_rows(torch.tensor([3, 0]), 2, 4).tolist()
+    >>> piece_rows(torch.tensor([3, 0]), 2, 1, 4).tolist()  # whole columns 3 and 0 of 2 steps
     [3, 0, 7, 4]
+    >>> piece_rows(torch.tensor([1, 2]), 2, 2, 2).tolist()  # column 0's steps 2-3, column 1's steps 0-1
+    [4, 1, 6, 3]
     """
-    return (torch.arange(num_steps).unsqueeze(1) * world_envs + columns.unsqueeze(0)).flatten()
+    column, piece = pieces // per_column, pieces % per_column
+    steps = piece.unsqueeze(0) * length + torch.arange(length).unsqueeze(1)
+    return (steps * world_envs + column.unsqueeze(0)).flatten()
+
+
+def local_pieces(values: Tensor, length: int) -> Tensor:
+    """``[T, N, ...]`` rollout rows as ``[length, N * T / length, ...]`` sequence pieces: piece
+    ``n * (T / length) + k`` holds env ``n``'s steps ``k * length`` to ``(k + 1) * length - 1``.
+
+    >>> local_pieces(torch.arange(8).view(4, 2), 2).tolist()  # 4 steps of 2 envs (row t * 2 + n)
+    [[0, 4, 1, 5], [2, 6, 3, 7]]
+    """
+    T, N = values.shape[:2]
+    per_column = T // length
+    pieces = values.reshape((per_column, length, N) + values.shape[2:]).transpose(0, 1).transpose(1, 2)
+    return pieces.reshape((length, N * per_column) + values.shape[2:])
 
 
 @dataclass
@@ -126,10 +167,10 @@ class Minibatch:
     advantages: Tensor  # normalized over the global minibatch when algo.normalize_advantages
     targets: Tensor
     weights: Tensor  # valid / (global valid rows of the minibatch) x world size: the world's mean
-    # A recurrent policy's minibatch: obs are [n_steps, columns, obs_dim] (the other fields their
-    # rows, time-major), replayed from each column's state at the rollout's start.
-    starts: Tensor | None = None  # [n_steps, columns] bool: the rows that begin an episode
-    state: Tensor | None = None  # [columns, state_size]
+    # A recurrent policy's minibatch: obs are [sequence_length, pieces, obs_dim] (the other fields
+    # their rows, time-major), replayed from the state each piece's env held before its first step.
+    starts: Tensor | None = None  # [sequence_length, pieces] bool: the rows that begin an episode
+    state: Tensor | None = None  # [pieces, state_size]
 
 
 class PPO(ActorCritic):
@@ -163,8 +204,10 @@ class PPO(ActorCritic):
         size, rank = (1, 0) if world is None else (world.size, world.rank)
         T, N = batch.rewards.shape
         rows = T * N * size
+        recurrent = self.policy.recurrent
+        length = cfg.replayed_length(T)
         # torchrun's world size may differ from parallel.workers
-        check_batch_size(cfg.batch_size, rows, T if self.policy.recurrent else None)
+        check_batch_size(cfg.batch_size, rows, length if recurrent else None)
         self._reset_counts()
         self.clip = self.clip_at(at_step)
         with torch.no_grad():  # the policy that collected the rollout: old log-probs, values, GAE
@@ -177,7 +220,6 @@ class PPO(ActorCritic):
         flat = {"obs": batch.obs[:T].flatten(0, 1), "actions": batch.actions.flatten(0, 1),
                 "old_log_probs": old_log_probs, "old_values": all_values[:T].flatten(),
                 "advantages": advantages.flatten(), "targets": targets.flatten(), "valid": batch.valid.flatten()}
-        recurrent = self.policy.recurrent
         if size == 1 and not recurrent:  # one process: an epoch is one permutation, its minibatches slices of it
             yield from self._local_minibatches(flat, T * N, advantages.dtype)
             return
@@ -191,9 +233,16 @@ class PPO(ActorCritic):
         all_advantages, all_valid = shared[0].to(advantages.dtype), shared[1] > 0.5
         owner = torch.full((rows,), -1, dtype=torch.long)
         owner[mine] = torch.arange(T * N)  # global row -> this rank's local row (-1: another rank's)
+        if recurrent:  # this rank's sequence pieces: piece n * T/length + k is env n's k-th stretch
+            assert batch.starts is not None and batch.initial_state is not None  # a recurrent rollout's
+            piece_obs, piece_starts = local_pieces(batch.obs[:T], length), local_pieces(batch.starts[:T], length)
+            piece_state = batch.initial_state  # whole columns: the state at the rollout's start
+            if length < T:  # the state before each piece's first step
+                assert batch.states is not None
+                piece_state = batch.states[::length].transpose(0, 1).flatten(0, 1)
         for _ in range(cfg.n_epochs):
             self.epochs += 1
-            for chosen, columns in self._cuts(T, N * size, recurrent):
+            for chosen, pieces in self._cuts(T, N * size, length if recurrent else None):
                 local = owner[chosen]
                 local = local[local >= 0]
                 valid = flat["valid"][local]
@@ -203,10 +252,10 @@ class PPO(ActorCritic):
                     mean, std = returns.masked_moments(all_advantages[chosen], all_valid[chosen])
                     adv = (adv - mean) / (std + 1e-8)
                 obs, starts, state = flat["obs"][local], None, None
-                if columns is not None:  # this rank's columns of the minibatch, as whole sequences
-                    assert batch.starts is not None and batch.initial_state is not None  # a recurrent rollout's
-                    own = columns[(columns >= rank * N) & (columns < (rank + 1) * N)] - rank * N
-                    obs, starts, state = batch.obs[:T, own], batch.starts[:T, own], batch.initial_state[own]
+                if pieces is not None:  # this rank's pieces of the minibatch, as whole sequences
+                    per_rank = N * (T // length)
+                    own = pieces[(pieces >= rank * per_rank) & (pieces < (rank + 1) * per_rank)] - rank * per_rank
+                    obs, starts, state = piece_obs[:, own], piece_starts[:, own], piece_state[own]
                 yield Minibatch(obs, flat["actions"][local], flat["old_log_probs"][local],
                                 flat["old_values"][local], adv, flat["targets"][local],
                                 valid.to(advantages.dtype) * (size / count), starts, state)
@@ -231,20 +280,21 @@ class PPO(ActorCritic):
                 yield Minibatch(epoch["obs"][cut], epoch["actions"][cut], epoch["old_log_probs"][cut],
                                 epoch["old_values"][cut], adv, epoch["targets"][cut], valid.to(dtype) * (1 / count))
 
-    def _cuts(self, T: int, world_envs: int, recurrent: bool) -> Iterator[tuple[Tensor, Tensor | None]]:
-        """One epoch's minibatches as (global rows, global env columns or None): shuffled rows, or
-        for a recurrent policy shuffled whole columns (``batch_size / n_steps`` per minibatch)."""
+    def _cuts(self, T: int, world_envs: int, length: int | None) -> Iterator[tuple[Tensor, Tensor | None]]:
+        """One epoch's minibatches as (global rows, global sequence pieces or None): shuffled rows,
+        or for a recurrent policy (``length``: the sequence length) shuffled pieces of the env
+        columns (``batch_size / length`` per minibatch)."""
         size = self.cfg.batch_size
-        if not recurrent:
+        if length is None:
             order = torch.randperm(T * world_envs, generator=self.generator)
             for start in range(0, T * world_envs, size):
                 yield order[start:start + size], None
             return
-        per = size // T
-        order = torch.randperm(world_envs, generator=self.generator)
-        for start in range(0, world_envs, per):
-            columns = order[start:start + per]
-            yield column_rows(columns, T, world_envs), columns
+        per, per_column = size // length, T // length
+        order = torch.randperm(world_envs * per_column, generator=self.generator)
+        for start in range(0, world_envs * per_column, per):
+            pieces = order[start:start + per]
+            yield piece_rows(pieces, length, per_column, world_envs), pieces
 
     def losses(self, batch: Minibatch) -> dict[str, Tensor]:  # type: ignore[override]  # a minibatch
         if batch.state is not None:

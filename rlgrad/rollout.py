@@ -206,6 +206,7 @@ class Collector:
                 if every > 0 and t > 0 and t % every == 0:
                     exploration = self.policy.exploration_noise(N)
                 if self.state is not None:
+                    assert states is not None  # kept with the state
                     states[t] = self.state
                     actions[t], self.state = self.policy.act_with_state(
                         obs[t], self.state, torch.from_numpy(starts[t]).to(self.device), exploration=exploration)

@@ -105,11 +105,12 @@ def make_rollout(T: int = 6, N: int = 4) -> Rollout:
     starts = torch.zeros(T + 1, N, dtype=torch.bool)  # a recurrent policy's: the row after each autoreset row
     starts[1:] = ~valid
     starts[0, N - 1] = True  # one env begins an episode with the rollout; the others go on with theirs
+    initial = torch.randn(N, RECURRENT_STATE, generator=g)
     return Rollout(
         obs=torch.randn(T + 1, N, 4, generator=g), actions=torch.randint(0, 2, (T, N), generator=g),
         rewards=torch.rand(T, N, generator=g), terminated=terminated, done=done, valid=valid,
         steps=int(valid.sum()), episodes=EpisodeStats(), starts=starts,
-        initial_state=torch.randn(N, RECURRENT_STATE, generator=g),
+        initial_state=initial, states=torch.cat([initial.unsqueeze(0), torch.randn(T - 1, N, RECURRENT_STATE, generator=g)]),
     )
 
 
@@ -118,7 +119,7 @@ def envs_slice(batch: Rollout, start: int, stop: int) -> Rollout:
     return Rollout(obs=batch.obs[:, cols], actions=batch.actions[:, cols], rewards=batch.rewards[:, cols],
                    terminated=batch.terminated[:, cols], done=batch.done[:, cols], valid=batch.valid[:, cols],
                    steps=int(batch.valid[:, cols].sum()), episodes=EpisodeStats(), starts=batch.starts[:, cols],
-                   initial_state=batch.initial_state[cols])
+                   initial_state=batch.initial_state[cols], states=batch.states[:, cols])
 
 
 def update_config(optimizer: str):
@@ -139,6 +140,8 @@ def ppo_config(*extra: str):
 # sequence), so in each a rank holds its column or none; separate actor and critic LSTMs of 4 units.
 RECURRENT = ("model.recurrent=lstm", "model.recurrent_hidden=4")
 RECURRENT_STATE = 16  # [actor h | actor c | critic h | critic c]
+# The same cut into pieces of 3 steps (two per column, 8 in the global rollout), two per minibatch.
+PIECES = ("algo.sequence_length=3",)
 
 
 def one_update(config, batch: Rollout, world) -> tuple[torch.Tensor, torch.Tensor]:
@@ -204,7 +207,7 @@ def pair(request, tmp_path_factory):
     train_config = load_config(compose_config(*DA2C, "total_steps=1000", "env.num_envs=4", "model.normalize_obs=true",
                                               "algo.normalize_reward=true"))
     configs = {**{name: update_config(name) for name in OPTIMIZERS}, "ppo": ppo_config(),
-               "ppo_lstm": ppo_config(*RECURRENT)}
+               "ppo_lstm": ppo_config(*RECURRENT), "ppo_lstm_pieces": ppo_config(*RECURRENT, *PIECES)}
     meeting, _kept, on_failure = rendezvous(request.param)
     results = run_group(_pair_worker, meeting, train_config, str(run_dir), configs, make_rollout(),
                         on_failure=on_failure)
@@ -270,6 +273,24 @@ def test_two_recurrent_ppo_workers_take_the_steps_of_one_process_cut_by_global_e
     # The sequences matter: another initial state gives another update.
     other = envs_slice(batch, 0, 4)
     other.initial_state = torch.zeros_like(batch.initial_state)
+    assert (one_update(config, other, LocalWorld())[1] - params_one).abs().max() > 1e-5
+
+
+def test_two_recurrent_ppo_workers_take_the_steps_of_one_process_cut_into_pieces(pair):
+    # algo.sequence_length=3: each minibatch holds two 3-step pieces of the global columns, each
+    # replayed from the state recorded before its first step; a rank may hold 0, 1 or 2 of them.
+    config = ppo_config(*RECURRENT, *PIECES)
+    batch = make_rollout()
+    grads_one, params_one = one_update(config, batch, LocalWorld())
+    for rank in (0, 1):
+        grads, params = (torch.from_numpy(x) for x in pair[rank]["update"]["ppo_lstm_pieces"])
+        torch.testing.assert_close(grads, grads_one, atol=1e-5, rtol=1e-4)
+        torch.testing.assert_close(params, params_one, atol=1e-5, rtol=0)
+    # Not the whole-column update, and the recorded states are where the second pieces start.
+    assert (one_update(ppo_config(*RECURRENT), batch, LocalWorld())[1] - params_one).abs().max() > 1e-5
+    other = envs_slice(batch, 0, 4)
+    other.states = other.states.clone()
+    other.states[3] = 0
     assert (one_update(config, other, LocalWorld())[1] - params_one).abs().max() > 1e-5
 
 

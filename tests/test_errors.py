@@ -81,8 +81,15 @@ BAD_TRAIN_ARGS = [
     (["algo=reinforce", "model.recurrent=lstm"], "model.recurrent=lstm needs an algorithm that replays n-step rollouts "
      "as sequences, and algo=reinforce does not: use algo=a2c"),
     (["algo=ppo", "model.recurrent=lstm", "algo.n_steps=32", "algo.batch_size=48"],
-     "algo.batch_size=48 is invalid with model.recurrent: a minibatch holds whole env sequences of algo.n_steps=32 "
-     "rows, so it must be a multiple of 32"),
+     "algo.batch_size=48 is invalid with model.recurrent: a minibatch holds whole sequences of 32 rows "
+     "(algo.sequence_length, else algo.n_steps), so it must be a multiple of 32"),
+    (["algo=ppo", "model.recurrent=lstm", "algo.n_steps=32", "algo.sequence_length=12"],
+     "algo.sequence_length=12 is invalid: it must divide algo.n_steps=32 (for example algo.sequence_length=16, or "
+     "null)"),
+    (["algo=ppo", "model.recurrent=gru", "algo.n_steps=32", "algo.sequence_length=8", "algo.batch_size=12"],
+     "algo.batch_size=12 is invalid with model.recurrent: a minibatch holds whole sequences of 8 rows"),
+    (["algo=ppo", "algo.sequence_length=8"], "algo.sequence_length=8 is for recurrent policies: set "
+     "model.recurrent=lstm|gru, or drop algo.sequence_length"),
     (["resume=/definitely/not/here"], "resume=/definitely/not/here: no such directory"),
     (["algo.lr=="], "cannot parse override 'algo.lr=='"),
     (["--flag"], None),

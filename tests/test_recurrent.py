@@ -10,6 +10,7 @@ import torch
 
 from conftest import SMOKE, CountingEnv, compose_config
 from rlgrad.algos import make_algorithm
+from rlgrad.algos.ppo import local_pieces
 from rlgrad.build import Agent, build_optimizer, build_policy, seed_everything
 from rlgrad.config.schema import EnvConfig, ModelConfig
 from rlgrad.config.validate import load_config
@@ -139,14 +140,22 @@ def test_the_update_replays_what_acting_saw(kind):
     collector = Collector(envs, policy, seed=0, device=torch.device("cpu"))
     collector.collect(3)  # the next rollout starts mid-episode, from a state that is not the initial one
     seen = record_steps(policy)
-    batch = collector.collect(7)
+    batch = collector.collect(8)
     assert (batch.initial_state != 0).any()
     acted = torch.stack([policy.memory.output(new) for *_, new in seen])
     actor_state = batch.initial_state[:, :policy.memory.state_size]
-    replayed = policy.memory.replay(batch.obs[:7], batch.starts[:7], actor_state)
+    replayed = policy.memory.replay(batch.obs[:8], batch.starts[:8], actor_state)
     torch.testing.assert_close(replayed, acted, atol=1e-6, rtol=0)
     # ... up to the state the next rollout starts from (h: the outputs; c took part in them)
     torch.testing.assert_close(replayed[-1], policy.memory.output(collector.state), atol=1e-6, rtol=0)
+    # PPO's algo.sequence_length: pieces replayed from the states recorded before their first steps
+    # are the same steps (pieces of 2 and 4 steps; a piece may begin at an episode start or inside one).
+    assert torch.equal(batch.states[0], batch.initial_state)
+    for length in (2, 4):
+        states = batch.states[::length, :, :policy.memory.state_size].transpose(0, 1).flatten(0, 1)
+        pieces = policy.memory.replay(local_pieces(batch.obs[:8], length), local_pieces(batch.starts[:8], length),
+                                      states)
+        torch.testing.assert_close(pieces, local_pieces(acted, length), atol=1e-6, rtol=0)
     envs.close()
 
 

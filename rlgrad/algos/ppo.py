@@ -92,7 +92,7 @@ class PPOConfig(ActorCriticConfig):
                                   "model.recurrent=lstm|gru, or drop algo.sequence_length")
             length = self.sequence_length
             if length < 1 or self.n_steps % length:
-                fits = [d for d in (8, 16, 32, 64, 128) if self.n_steps % d == 0]
+                fits = [d for d in (8, 16, 32, 64, 128) if d < self.n_steps and self.n_steps % d == 0]
                 raise ConfigError(f"algo.sequence_length={length} is invalid: it must divide algo.n_steps={self.n_steps}"
                                   f" (for example algo.sequence_length={fits[-1] if fits else self.n_steps}, or null)")
         check_batch_size(self.batch_size, self.n_steps * config.env.num_envs * config.parallel.workers,

@@ -101,7 +101,7 @@ $(BENCH_STAMP): pyproject.toml $(LOCK)
 	$(BENCH_VENV)/bin/python -m pip install --quiet --no-deps -r $(LOCK)
 	# torch==2.13.0 holds the CPU build: should SB3 ever ask for another torch, pip fails instead
 	# of pulling a multi-GB CUDA build.
-	$(BENCH_VENV)/bin/python -m pip install --quiet "stable-baselines3>=2.3" torch==2.13.0
+	$(BENCH_VENV)/bin/python -m pip install --quiet "stable-baselines3>=2.3" "sb3-contrib>=2.3" torch==2.13.0
 	$(BENCH_VENV)/bin/python -m pip check
 	touch $(BENCH_STAMP)
 

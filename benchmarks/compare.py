@@ -1,7 +1,9 @@
 """rlgrad against Stable-Baselines3 with rl-baselines3-zoo's settings, side by side on this machine
 (``make bench-compare``): ``--algo a2c`` (the default) rlgrad's default A2C against SB3's A2C,
 ``--algo ppo`` rlgrad's PPO with its presets (``configs/tuned/ppo_<env>.yaml``, the zoo's
-``ppo.yml`` settings) against SB3's PPO.
+``ppo.yml`` settings) against SB3's PPO, ``--algo ppo_lstm`` rlgrad's recurrent PPO on
+CartPole without velocities (``env=cartpole_novel``) against sb3-contrib's RecurrentPPO with the
+zoo's ``ppo_lstm.yml`` settings (its time to solve and steps/s are on CartPoleNoVel-v1).
 
 1. Time to solve CartPole-v1, whole process: the wall time from starting the process until it
    exits (Python start-up, imports, env and model creation, training, evaluations, and whatever the
@@ -26,7 +28,8 @@ recorded.
 
 Every measured run is a fresh process; rlgrad and SB3 alternate run by run so that the machine's
 noise hits both alike. Writes ``benchmarks/results/compare.md`` (the table) and ``compare.json``
-(every run's numbers); with ``--algo ppo``, ``compare_ppo.md`` and ``compare_ppo.json``.
+(every run's numbers); with ``--algo ppo``, ``compare_ppo.md`` and ``compare_ppo.json`` (``ppo_lstm``:
+``compare_ppo_lstm.*``).
 
     python benchmarks/compare.py                          # everything (several minutes on 2 cores)
     python benchmarks/compare.py --only time --seeds 3
@@ -34,6 +37,7 @@ noise hits both alike. Writes ``benchmarks/results/compare.md`` (the table) and 
     python benchmarks/compare.py --algo ppo --seeds 3 --first-seed 100 --repeats 2 --sps-steps 50000
     python benchmarks/compare.py --sb3-python /path/to/venv/bin/python   # SB3 from another environment
     python benchmarks/compare.py --algo ppo --only sps --sps-envs lunarlander --update   # one row again
+    python benchmarks/compare.py --algo ppo_lstm --seeds 3 --repeats 3                 # recurrent PPO
 
 ``--update`` keeps what this run does not measure (the time to solve, an env's steps/s) from the
 existing results JSON, each part with its own date and load in the notes, so that the parts can be
@@ -81,6 +85,7 @@ class Setup:
     sb3_label: str
     stem: str  # benchmarks/results/<stem>.md and .json
     notes: tuple[str, ...] = ()  # the table's notes on this comparison
+    solve_env: str = "CartPole-v1"  # the SB3 env id of the time-to-solve part (rlgrad's: in overrides)
 
 
 SETUPS = {
@@ -110,6 +115,15 @@ SETUPS = {
         "multiple of 5,000 steps (so it may count up to one rollout more to solve), SB3's EvalCallback at every "
         "5,000 steps, mid-rollout.",
     )),
+    # configs/tuned/ppo_cartpole_novel.yaml against sb3-contrib's RecurrentPPO, both from the zoo's ppo_lstm.yml.
+    "ppo_lstm": Setup(("algo=ppo", "env=cartpole_novel"), 100_000, 100_000, {
+        "cartpole_novel": ([], "CartPoleNoVel-v1", 20_000),
+    }, "rlgrad recurrent PPO (its preset)", "sb3-contrib RecurrentPPO (rl-zoo settings)", "compare_ppo_lstm", (
+        "Settings: both sides start from the zoo's ppo_lstm.yml CartPoleNoVel-v1 (CartPole-v1 with observation "
+        "entries 1 and 3 set to 0; 8 envs x 32 steps, one 256-row minibatch, 20 epochs, gamma 0.98, GAE 0.8, lr "
+        "lin_0.001, clip_range lin_0.2, no entropy bonus, observations normalized) with an LSTM of 64 units for "
+        "the actor and another for the critic. Where rlgrad's preset differs from the zoo's, its file says so.",
+    ), solve_env="CartPoleNoVel-v1"),
 }
 
 
@@ -210,7 +224,7 @@ def time_to_solve(runner: Runner, seeds: list[int], budget: int | None) -> dict:
                                "in_run_seconds": s["wall_seconds"], "train_sps": s["train_sps"]})
         report("rlgrad", seed, runs["rlgrad"][-1])
 
-        seconds, r = runner.sb3(f"time-sb3-{seed}", "solve", ["--env", "CartPole-v1", "--seed", str(seed),
+        seconds, r = runner.sb3(f"time-sb3-{seed}", "solve", ["--env", runner.setup.solve_env, "--seed", str(seed),
                                                               "--budget", str(sb3_budget),
                                                               "--stop-return", str(STOP_RETURN),
                                                               "--eval-every", str(EVAL_EVERY),
@@ -418,7 +432,7 @@ def main() -> None:
                         "sb3_side": sb3_vers, "settings": vars(args) | {"out_dir": None, "sb3_python": shown(sb3_python)}}
         if not args.no_warmup:  # the first process after a while reads its imports from disk: pay it untimed
             runner.rlgrad("warmup-rlgrad", ["total_steps=80", *NO_EVAL])
-            runner.sb3("warmup-sb3", "sps", ["--steps", "80"])
+            runner.sb3("warmup-sb3", "sps", ["--env", setup.solve_env, "--steps", "80"])
         if args.only in (None, "time"):
             seeds = list(range(args.first_seed, args.first_seed + args.seeds))
             result["time_to_solve"] = time_to_solve(runner, seeds, args.budget)

@@ -4,10 +4,11 @@ rl-baselines3-zoo's settings, in its own process, its numbers written as JSON.
     python benchmarks/sb3_side.py solve --env CartPole-v1 --seed 0 --out run.json
     python benchmarks/sb3_side.py sps --env Acrobot-v1 --steps 100000 --out run.json
     python benchmarks/sb3_side.py solve --algo ppo --env CartPole-v1 --seed 0 --out run.json
+    python benchmarks/sb3_side.py sps --algo ppo_lstm --env CartPoleNoVel-v1 --steps 20000 --out run.json
     python benchmarks/sb3_side.py versions --out versions.json
 
-``--algo a2c | ppo`` (default a2c): the zoo's ``hyperparams/a2c.yml`` or ``ppo.yml`` settings for
-``--env`` (the table ``ZOO`` below). ``solve``: train until a deterministic
+``--algo a2c | ppo | ppo_lstm`` (default a2c): the zoo's ``hyperparams/a2c.yml``, ``ppo.yml`` or
+``ppo_lstm.yml`` (sb3-contrib's RecurrentPPO) settings for ``--env`` (the table ``ZOO`` below). ``solve``: train until a deterministic
 ``--eval-episodes``-episode evaluation (every ``--eval-every`` env steps, on ``--eval-envs``
 separate envs) has a mean >= ``--stop-return``, or until ``--budget`` env steps (default: the
 zoo's n_timesteps). It mirrors rlgrad's default evaluation: ``EvalCallback`` with
@@ -60,7 +61,20 @@ ZOO = {
                            "kwargs": {"n_steps": 1024, "batch_size": 64, "gae_lambda": 0.98, "gamma": 0.999,
                                       "n_epochs": 4, "ent_coef": 0.01}},
     },
+    # sb3-contrib's RecurrentPPO, rl-zoo's hyperparams/ppo_lstm.yml (its PPO defaults as above).
+    "ppo_lstm": {
+        "CartPoleNoVel-v1": {"n_envs": 8, "n_timesteps": 100_000, "normalize": {"norm_obs": True, "norm_reward": False},
+                             "kwargs": {"n_steps": 32, "batch_size": 256, "gae_lambda": 0.8, "gamma": 0.98,
+                                        "n_epochs": 20, "ent_coef": 0.0, "learning_rate": "lin_0.001",
+                                        "clip_range": "lin_0.2",
+                                        "policy_kwargs": {"ortho_init": False, "activation_fn": "relu",
+                                                          "lstm_hidden_size": 64, "enable_critic_lstm": True,
+                                                          "net_arch": {"pi": [64], "vf": [64]}}}},
+    },
 }
+# rl-zoo's NoVel envs: the base env with these observation entries set to 0 (rlgrad's MaskVelocity).
+MASKED = {"CartPoleNoVel-v1": ("CartPole-v1", (1, 3))}
+POLICIES = {"a2c": "MlpPolicy", "ppo": "MlpPolicy", "ppo_lstm": "MlpLstmPolicy"}
 SCHEDULED = ("learning_rate", "clip_range")  # the keys the zoo may write as lin_<value>
 EVAL_SEED_OFFSET = 1_000_003  # the eval envs' seeds, apart from the training envs'
 
@@ -82,12 +96,37 @@ def zoo_kwargs(algo: str, env_id: str) -> dict:
         value = kwargs.get(name)
         if isinstance(value, str) and value.startswith("lin_"):
             kwargs[name] = linear_schedule(float(value[len("lin_"):]))
+    if "policy_kwargs" in kwargs and isinstance(kwargs["policy_kwargs"].get("activation_fn"), str):
+        import torch
+
+        policy_kwargs = dict(kwargs["policy_kwargs"])
+        policy_kwargs["activation_fn"] = {"relu": torch.nn.ReLU, "tanh": torch.nn.Tanh}[policy_kwargs["activation_fn"]]
+        kwargs["policy_kwargs"] = policy_kwargs
     return kwargs
+
+
+def make_envs(env_id: str, n_envs: int, seed: int):
+    """SB3's DummyVecEnv of Monitor-wrapped envs (rl-zoo's), a NoVel env's velocities masked."""
+    import gymnasium as gym
+    import numpy as np
+    from stable_baselines3.common.env_util import make_vec_env
+
+    if env_id not in MASKED:
+        return make_vec_env(env_id, n_envs=n_envs, seed=seed)
+    base, indices = MASKED[env_id]
+
+    class MaskVelocity(gym.ObservationWrapper):
+        def observation(self, observation):
+            observation = np.array(observation, copy=True)
+            observation[list(indices)] = 0.0
+            return observation
+
+    return make_vec_env(base, n_envs=n_envs, seed=seed, wrapper_class=MaskVelocity)
 
 
 def versions() -> dict:
     out = {"python": platform.python_version()}
-    for name in ("stable-baselines3", "torch", "gymnasium", "numpy"):
+    for name in ("stable-baselines3", "sb3-contrib", "torch", "gymnasium", "numpy"):
         try:
             out[name] = importlib.metadata.version(name)
         except importlib.metadata.PackageNotFoundError:
@@ -123,23 +162,31 @@ def main() -> None:
     import torch
     from stable_baselines3 import A2C, PPO
     from stable_baselines3.common.callbacks import EvalCallback, StopTrainingOnRewardThreshold
-    from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.vec_env import VecNormalize
 
+    model_class: type = {"a2c": A2C, "ppo": PPO}.get(args.algo, PPO)
+    if args.algo == "ppo_lstm":
+        if importlib.util.find_spec("sb3_contrib") is None:
+            sys.exit(f"sb3_side.py: sb3-contrib (RecurrentPPO) is not installed in {sys.executable}: run "
+                     "`make bench-venv`, which installs it")
+        from sb3_contrib import RecurrentPPO
+
+        model_class = RecurrentPPO
     if args.threads > 0:
         torch.set_num_threads(args.threads)
     zoo = ZOO[args.algo][args.env]
     n_envs = zoo["n_envs"]
-    env = make_vec_env(args.env, n_envs=n_envs, seed=args.seed)  # DummyVecEnv of Monitor-wrapped envs (rl-zoo's)
-    if zoo["normalize"]:
-        env = VecNormalize(env, gamma=zoo["kwargs"].get("gamma", 0.99))
-    model_class = {"a2c": A2C, "ppo": PPO}[args.algo]
-    model = model_class("MlpPolicy", env, seed=args.seed, device="cpu", verbose=0, **zoo_kwargs(args.algo, args.env))
+    env = make_envs(args.env, n_envs, args.seed)
+    normalize = zoo["normalize"]
+    if normalize:  # True: rl-zoo's VecNormalize defaults; a dict: its arguments (norm_obs, norm_reward)
+        env = VecNormalize(env, gamma=zoo["kwargs"].get("gamma", 0.99), **(normalize if isinstance(normalize, dict) else {}))
+    model = model_class(POLICIES[args.algo], env, seed=args.seed, device="cpu", verbose=0,
+                        **zoo_kwargs(args.algo, args.env))
 
     callback, eval_cb = None, None
     if args.mode == "solve":
         total = args.budget if args.budget is not None else zoo["n_timesteps"]
-        eval_env = make_vec_env(args.env, n_envs=args.eval_envs, seed=args.seed + EVAL_SEED_OFFSET)
+        eval_env = make_envs(args.env, args.eval_envs, args.seed + EVAL_SEED_OFFSET)
         if zoo["normalize"]:  # rl-zoo's eval env: the training statistics, synced by EvalCallback, frozen
             eval_env = VecNormalize(eval_env, training=False, norm_reward=False)
         stop = StopTrainingOnRewardThreshold(reward_threshold=args.stop_return, verbose=0)

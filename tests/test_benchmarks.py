@@ -10,6 +10,7 @@ import sys
 import pytest
 
 from conftest import ROOT, compose_config
+from rlgrad.envs.wrappers import VELOCITY_INDICES
 
 
 def load_script(name: str):
@@ -62,8 +63,32 @@ def test_the_sb3_ppo_side_runs_rlgrads_ppo_presets_settings(env):
 def test_each_setups_budgets_are_the_configs_and_the_zoos(algo):
     setup = compare.SETUPS[algo]
     assert compose_config(*setup.overrides).total_steps == setup.rlgrad_budget
-    assert sb3_side.ZOO[algo]["CartPole-v1"]["n_timesteps"] == setup.sb3_budget
+    assert sb3_side.ZOO[algo][setup.solve_env]["n_timesteps"] == setup.sb3_budget
     assert {env_id for _, env_id, _ in setup.sps_envs.values()} <= set(sb3_side.ZOO[algo])
+
+
+def test_the_recurrent_ppo_sides_run_the_same_settings():
+    # rlgrad's env=cartpole_novel preset and sb3-contrib's RecurrentPPO side: the zoo's ppo_lstm.yml.
+    setup = compare.SETUPS["ppo_lstm"]
+    cfg = compose_config(*setup.overrides)
+    zoo = sb3_side.ZOO["ppo_lstm"][setup.solve_env]
+    kwargs = sb3_side.zoo_kwargs("ppo_lstm", setup.solve_env)
+    assert (cfg.env.num_envs, cfg.total_steps) == (zoo["n_envs"], zoo["n_timesteps"])
+    for name in ("n_steps", "batch_size", "gae_lambda", "gamma", "n_epochs"):
+        assert cfg.algo[name] == kwargs[name], name
+    assert cfg.algo.entropy_coef == kwargs["ent_coef"]
+    assert (cfg.algo.lr, cfg.algo.lr_schedule) == (pytest.approx(kwargs["learning_rate"](1.0)), "linear")
+    assert (cfg.algo.clip_range, cfg.algo.clip_range_schedule) == (pytest.approx(kwargs["clip_range"](1.0)), "linear")
+    policy = kwargs["policy_kwargs"]
+    assert (cfg.model.recurrent, cfg.model.recurrent_hidden, cfg.model.shared) == ("lstm", policy["lstm_hidden_size"],
+                                                                                   not policy["enable_critic_lstm"])
+    assert cfg.model.hidden == policy["net_arch"]["pi"] == policy["net_arch"]["vf"]
+    assert (cfg.model.activation, cfg.model.init) == ("relu", "default") and not policy["ortho_init"]
+    assert cfg.model.normalize_obs == zoo["normalize"]["norm_obs"]
+    assert cfg.algo.normalize_reward == zoo["normalize"]["norm_reward"]
+    base, masked = sb3_side.MASKED[setup.solve_env]
+    assert cfg.env.id == base and cfg.env.wrappers == ["MaskVelocity"]
+    assert VELOCITY_INDICES[base] == masked
 
 
 def test_the_zoo_schedules_run_from_the_value_down_to_zero():

@@ -150,7 +150,7 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=0, help="torch threads; 0: torch's default (SB3's and rl-zoo's)")
     parser.add_argument("--out", type=Path, required=True, help="where the JSON result goes")
     args = parser.parse_args()
-    if args.env not in ZOO[args.algo]:
+    if args.mode != "versions" and args.env not in ZOO[args.algo]:
         parser.error(f"--env {args.env} is not in the {args.algo} table: choose from {', '.join(ZOO[args.algo])}")
     if importlib.util.find_spec("stable_baselines3") is None:
         sys.exit(f"sb3_side.py: stable-baselines3 is not installed in {sys.executable}: run `make bench-venv` "

@@ -7,8 +7,12 @@
 # (net_arch pi=[64], vf=[64]), torch's default initialization (ortho_init False), observations
 # normalized (norm_obs, not norm_reward). With the heads directly on the LSTMs (net_arch [])
 # and raw observations it learned less (docs/recurrent.md has both).
+# Two deviations, tuned on seeds 101 and 102: a GRU for the LSTMs and 16 envs for 8 (the one
+# minibatch: 16 sequences of 32 steps). The zoo's settings ended at 284 and 436 on those seeds,
+# with 16 envs 430 and 439, with both changes 500 and 470 (benchmarks/compare.py --algo
+# ppo_lstm runs the zoo's settings: env.num_envs=8 model.recurrent=lstm).
 model:
-  recurrent: lstm
+  recurrent: gru
   recurrent_hidden: 64
   hidden: [64]
   activation: relu
@@ -26,5 +30,5 @@ algo:
   clip_range: 0.2
   clip_range_schedule: linear
 env:
-  num_envs: 8
+  num_envs: 16
 total_steps: 100000

@@ -70,10 +70,18 @@ ZOO = {
                                         "policy_kwargs": {"ortho_init": False, "activation_fn": "relu",
                                                           "lstm_hidden_size": 64, "enable_critic_lstm": True,
                                                           "net_arch": {"pi": [64], "vf": [64]}}}},
+        # No batch_size in the zoo's entry: RecurrentPPO's default, 128.
+        "PendulumNoVel-v1": {"n_envs": 4, "n_timesteps": 100_000, "normalize": True,
+                             "kwargs": {"n_steps": 1024, "gae_lambda": 0.95, "gamma": 0.9, "n_epochs": 10,
+                                        "ent_coef": 0.0, "learning_rate": 1e-3, "clip_range": 0.2, "use_sde": True,
+                                        "sde_sample_freq": 4,
+                                        "policy_kwargs": {"ortho_init": False, "activation_fn": "relu",
+                                                          "lstm_hidden_size": 64, "enable_critic_lstm": True,
+                                                          "net_arch": {"pi": [64], "vf": [64]}}}},
     },
 }
 # rl-zoo's NoVel envs: the base env with these observation entries set to 0 (rlgrad's MaskVelocity).
-MASKED = {"CartPoleNoVel-v1": ("CartPole-v1", (1, 3))}
+MASKED = {"CartPoleNoVel-v1": ("CartPole-v1", (1, 3)), "PendulumNoVel-v1": ("Pendulum-v1", (2,))}
 POLICIES = {"a2c": "MlpPolicy", "ppo": "MlpPolicy", "ppo_lstm": "MlpLstmPolicy"}
 SCHEDULED = ("learning_rate", "clip_range")  # the keys the zoo may write as lin_<value>
 EVAL_SEED_OFFSET = 1_000_003  # the eval envs' seeds, apart from the training envs'

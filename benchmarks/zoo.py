@@ -22,6 +22,7 @@ bootstrap band, every seed as a thin line).
     python benchmarks/zoo.py --replot                 # table and plots again from results/zoo.json
     python benchmarks/zoo.py --first-seed 10 --out /tmp/zoo10   # independent seeds, results elsewhere
     python benchmarks/zoo.py --algo ppo --envs cartpole pendulum   # the PPO presets vs the zoo's PPO table
+    python benchmarks/zoo.py --algo ppo_lstm          # recurrent PPO on the masked envs, and the MLP control
 
 ``--envs`` a subset replaces those envs' rows in an existing ``zoo.json`` / ``zoo.md`` and keeps
 the others'.
@@ -69,7 +70,21 @@ PPO_ZOO = {
     "mountaincar_continuous": {"id": "MountainCarContinuous-v0", "budget": 20_000, "zoo": (88.3, 2.6),
                                "zoo_env": "MountainCarContinuous-v0"},
 }
-TABLES = {"a2c": A2C_ZOO, "ppo": PPO_ZOO}
+# hyperparams/ppo_lstm.yml's agents (sb3-contrib's RecurrentPPO) on the NoVel envs, velocities masked;
+# rlgrad: algo=ppo with the env's recurrent preset, and the same settings without the recurrent
+# layer as the control (the rows' "overrides"; "preset" names the env option where the row's key does not).
+# The zoo's figures as the issue quotes them, without their ± (None).
+PPO_LSTM_ZOO = {
+    "cartpole_novel": {"id": "CartPole-v1, velocities masked", "budget": 100_000, "zoo": (500.0, None),
+                       "zoo_env": "CartPoleNoVel-v1"},
+    "cartpole_novel_mlp": {"id": "CartPole-v1, velocities masked: the MLP control", "budget": 100_000,
+                           "zoo": (500.0, None), "zoo_env": "CartPoleNoVel-v1", "preset": "cartpole_novel",
+                           "overrides": ["model.recurrent=none"]},
+    "pendulum_novel": {"id": "Pendulum-v1, velocity masked", "budget": 100_000, "zoo": (-217.9, None),
+                       "zoo_env": "PendulumNoVel-v1"},
+}
+TABLES = {"a2c": A2C_ZOO, "ppo": PPO_ZOO, "ppo_lstm": PPO_LSTM_ZOO}
+TRAINS = {"ppo_lstm": "ppo"}  # a table's algo=... where its name is not one
 ALGO = "a2c"  # the table in use (--algo); its results are zoo.* for A2C, zoo_<algo>.* otherwise
 ZOO = TABLES[ALGO]
 
@@ -87,9 +102,11 @@ def run_env(env: str, seeds: list[int], extra: list[str], scratch: Path, long_ep
     budget = ZOO[env]["budget"]
     runs = []
     for seed in seeds:
-        overrides = [f"algo={ALGO}", f"env={env}", f"seed={seed}", f"total_steps={budget}", f"eval.every_steps={budget // EVALS}",
+        row = ZOO[env]
+        overrides = [f"algo={TRAINS.get(ALGO, ALGO)}", f"env={row.get('preset', env)}", f"seed={seed}",
+                     f"total_steps={budget}", f"eval.every_steps={budget // EVALS}",
                      f"eval.episodes={EVAL_EPISODES}", "eval.deterministic=true", "stop_return=null",
-                     "checkpoint.every_steps=0", "progress=none", *extra]
+                     "checkpoint.every_steps=0", "progress=none", *row.get("overrides", []), *extra]
         run_dir = scratch / f"{env}-{seed}"
         start = time.perf_counter()
         summary = train(compose_config(*overrides), run_dir)
@@ -160,8 +177,8 @@ def plot(env: str, runs: list[dict], path: Path) -> None:
 def markdown(rows: list[dict], machine: str) -> str:
     lines = [
         f"# rlgrad {ALGO.upper()} presets vs rl-baselines3-zoo {ALGO.upper()}", "",
-        f"`python benchmarks/zoo.py --algo {ALGO}` ({machine}). rlgrad: `rlgrad train algo={ALGO} env=<env>` (the "
-        f"env's preset, tuned/{ALGO}_<env>.yaml), {rows[0]['seeds'] if rows else SEEDS} seeds, the zoo's budget, final deterministic evaluation over "
+        f"`python benchmarks/zoo.py --algo {ALGO}` ({machine}). rlgrad: `rlgrad train algo={TRAINS.get(ALGO, ALGO)} "
+        f"env=<env>` (the env's preset, tuned/{TRAINS.get(ALGO, ALGO)}_<env>.yaml), {rows[0]['seeds'] if rows else SEEDS} seeds, the zoo's budget, final deterministic evaluation over "
         f"{EVAL_EPISODES} episodes; mean ± sample std and IQM over seeds, 95 % bootstrap CI of the mean over seeds. "
         "zoo: its benchmark.md, one run, ± over evaluation episodes (another protocol).", "",
         "Long evaluation: each run's last policy over more episodes, on start states of their own; the mean over "
@@ -173,9 +190,10 @@ def markdown(rows: list[dict], machine: str) -> str:
     for r in rows:
         long = ("-" if r.get("long_mean") is None else
                 f"{r['long_mean']:.1f} ({r['long_worst']:.1f}), {r['long_episodes']} episodes")
+        zoo = f"{r['zoo_mean']}" + ("" if r["zoo_std"] is None else f" ± {r['zoo_std']}")
         lines.append(f"| {r['id']} | {r['budget']:,} | {r['mean']:.1f} ± {r['std']:.1f} | {r['iqm']:.1f} | "
                      f"{r['ci_low']:.1f} to {r['ci_high']:.1f} | {r['worst']:.1f} (seed {r['worst_seed']}) | {long} | "
-                     f"{r['zoo_mean']} ± {r['zoo_std']} ({r['zoo_env']}) | {'yes' if r['beats_zoo'] else 'no'} | "
+                     f"{zoo} ({r['zoo_env']}) | {'yes' if r['beats_zoo'] else 'no'} | "
                      f"{r['seconds']:.0f} | {r['sps']:,.0f} |")
     lines += ["", *(f"![{r['id']}]({stem()}_{r['env']}.png)" for r in rows), ""]
     return "\n".join(lines)

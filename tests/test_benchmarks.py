@@ -116,3 +116,21 @@ def test_the_sb3_side_says_how_to_get_sb3_where_it_is_missing(tmp_path):
                              "--out", str(tmp_path / "v.json")], capture_output=True, text=True, timeout=60)
     assert result.returncode != 0 and "make bench-venv" in result.stderr
     assert not (tmp_path / "v.json").exists()
+
+
+@pytest.mark.parametrize("table", ["a2c", "ppo", "ppo_lstm"])
+def test_every_zoo_row_runs_its_preset_at_the_zoos_budget(table):
+    # What benchmarks/zoo.py trains for each row: the preset (plus the row's overrides) composes and
+    # its budget is the zoo's; the ppo_lstm control is the same run without the recurrent layer.
+    zoo = load_script("zoo")
+    for name, row in zoo.TABLES[table].items():
+        cfg = compose_config(f"algo={zoo.TRAINS.get(table, table)}", f"env={row.get('preset', name)}",
+                             *row.get("overrides", []))
+        assert cfg.total_steps == row["budget"], name
+        assert cfg.env.id == row["id"].split(",")[0], name
+    if table == "ppo_lstm":
+        control = zoo.TABLES[table]["cartpole_novel_mlp"]
+        recurrent = compose_config("algo=ppo", "env=cartpole_novel")
+        plain = compose_config("algo=ppo", "env=cartpole_novel", *control["overrides"])
+        assert recurrent.model.recurrent != "none" and plain.model.recurrent == "none"
+        assert plain.algo == recurrent.algo and plain.env == recurrent.env

@@ -426,6 +426,17 @@ def compare_runs(data: dict) -> list[str]:
 PER_RUN = {"zoo": zoo_runs, "compare": compare_runs}
 
 
+def writer(name: str) -> str:
+    """The script that wrote ``results/<name>.md``: a benchmark's own, or that of the benchmark
+    whose name it extends (``zoo_ppo``: ``zoo.py --algo ppo``).
+
+    >>> writer("zoo_ppo_lstm"), writer("minatar"), writer("other")
+    ('benchmarks/zoo.py', 'benchmarks/pixels.py', 'benchmarks/other.py')
+    """
+    base = next((b for b in BENCHMARKS if name == b or name.startswith(f"{b}_")), None)
+    return BENCHMARKS[base][0] if base else f"benchmarks/{name}.py"
+
+
 def benchmark_page(results: Path = RESULTS) -> tuple[str, list[Path]]:
     """The results page (Markdown) and the image files it shows, all from ``results``."""
     written = sorted(p.stem for p in results.glob("*.md")) if results.is_dir() else []
@@ -439,7 +450,7 @@ def benchmark_page(results: Path = RESULTS) -> tuple[str, list[Path]]:
            "`make docs` shows them.", ""]
     images: list[Path] = []
     for name in order:
-        script = BENCHMARKS.get(name, (f"benchmarks/{name}.py", ""))[0]
+        script = writer(name)
         text = (results / f"{name}.md").read_text()
         out += [demote(text).rstrip(), "", f"*Written by `{script}`: `benchmarks/results/{name}.md`.*", ""]
         for target in re.findall(r"!\[[^\]]*\]\(([^)\s]+)\)", text):

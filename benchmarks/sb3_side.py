@@ -33,6 +33,10 @@ import sys
 import time
 from pathlib import Path
 
+# The policy of every ppo_lstm.yml entry below: an LSTM of 64 units for the actor and one for the
+# critic, then a ReLU layer of 64 each, torch's default initialization.
+ZOO_LSTM_POLICY = {"ortho_init": False, "activation_fn": "relu", "lstm_hidden_size": 64, "enable_critic_lstm": True,
+                   "net_arch": {"pi": [64], "vf": [64]}}
 # rl-baselines3-zoo hyperparams/<algo>.yml (LunarLander-v2 there; gymnasium 1.x has v3). Every other
 # argument is SB3's default, and MlpPolicy is separate 64-64 tanh actor and critic networks.
 ZOO = {
@@ -67,17 +71,13 @@ ZOO = {
                              "kwargs": {"n_steps": 32, "batch_size": 256, "gae_lambda": 0.8, "gamma": 0.98,
                                         "n_epochs": 20, "ent_coef": 0.0, "learning_rate": "lin_0.001",
                                         "clip_range": "lin_0.2",
-                                        "policy_kwargs": {"ortho_init": False, "activation_fn": "relu",
-                                                          "lstm_hidden_size": 64, "enable_critic_lstm": True,
-                                                          "net_arch": {"pi": [64], "vf": [64]}}}},
+                                        "policy_kwargs": ZOO_LSTM_POLICY}},
         # No batch_size in the zoo's entry: RecurrentPPO's default, 128.
         "PendulumNoVel-v1": {"n_envs": 4, "n_timesteps": 100_000, "normalize": True,
                              "kwargs": {"n_steps": 1024, "gae_lambda": 0.95, "gamma": 0.9, "n_epochs": 10,
                                         "ent_coef": 0.0, "learning_rate": 1e-3, "clip_range": 0.2, "use_sde": True,
                                         "sde_sample_freq": 4,
-                                        "policy_kwargs": {"ortho_init": False, "activation_fn": "relu",
-                                                          "lstm_hidden_size": 64, "enable_critic_lstm": True,
-                                                          "net_arch": {"pi": [64], "vf": [64]}}}},
+                                        "policy_kwargs": ZOO_LSTM_POLICY}},
     },
 }
 # rl-zoo's NoVel envs: the base env with these observation entries set to 0 (rlgrad's MaskVelocity).
@@ -172,8 +172,9 @@ def main() -> None:
     from stable_baselines3.common.callbacks import EvalCallback, StopTrainingOnRewardThreshold
     from stable_baselines3.common.vec_env import VecNormalize
 
-    model_class: type = {"a2c": A2C, "ppo": PPO}.get(args.algo, PPO)
-    if args.algo == "ppo_lstm":
+    if args.algo in ("a2c", "ppo"):
+        model_class: type = {"a2c": A2C, "ppo": PPO}[args.algo]
+    else:  # ppo_lstm
         if importlib.util.find_spec("sb3_contrib") is None:
             sys.exit(f"sb3_side.py: sb3-contrib (RecurrentPPO) is not installed in {sys.executable}: run "
                      "`make bench-venv`, which installs it")

@@ -87,7 +87,10 @@ class Learner:
         local = UpdateStats(steps=batch.steps, updates=1, returns=list(batch.episodes.returns),
                             lengths=list(batch.episodes.lengths), workers=[self.rank] * len(batch.episodes.returns),
                             stop=stop)
-        data = algorithm.statistics(batch)  # for the normalization statistics, added after the last step
+        data = algorithm.statistics(batch)  # for the normalization statistics: added after the last step
+        leading = sorted(name for name in algorithm.statistics_first if name in data)
+        if leading:  # algo.reward_stats_first: this batch's rewards are scaled by statistics that include them
+            self._add_statistics(leading, self.world.all_sum(torch.cat([moments(data.pop(name)) for name in leading])))
         names = sorted(data)
         packed = [moments(data[name]) for name in names]
         moments_size = sum(p.numel() for p in packed)
@@ -122,14 +125,20 @@ class Learner:
             if not algorithm.keep_going(shared):  # PPO's target_kl: this step is not taken, the epochs end
                 break
             self.optimizer.step()
-        if summed_moments is not None:
-            with self.stats_lock:  # the update learned with the statistics it acted with: now add its data
-                for name, part in zip(names, torch.split(summed_moments, [p.numel() for p in packed]), strict=True):
-                    getattr(self.policy, name).add(part)
+        if summed_moments is not None:  # the update learned with the statistics it acted with: now add its data
+            self._add_statistics(names, summed_moments)
         # One step logs its own terms; several log their means (x / 1 is x: one step's are unchanged).
         stats.terms = {**{name: total / evaluated for name, total in totals.items()}, "lr": self.optimizer.lr,
                        **algorithm.update_terms()}
         return stats
+
+    def _add_statistics(self, names: list[str], summed: torch.Tensor) -> None:
+        """Add the world's data to the policy's statistics ``names``: ``summed`` is their
+        :func:`moments`, concatenated in that order and summed over the ranks."""
+        sizes = [getattr(self.policy, name).moments_size for name in names]
+        with self.stats_lock:
+            for name, part in zip(names, torch.split(summed, sizes), strict=True):
+                getattr(self.policy, name).add(part)
 
     def eval_policy(self) -> torch.nn.Module:
         """The weights to evaluate now: the live policy (nothing changes it during an evaluation)."""

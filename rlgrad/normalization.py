@@ -72,6 +72,11 @@ class RunningNorm(nn.Module):
         self.register_buffer("mean", torch.zeros(shape))
         self.register_buffer("var", torch.ones(shape))
 
+    @property
+    def moments_size(self) -> int:
+        """The length of the :func:`moments` of a batch of its rows: count, sums, sums of squares."""
+        return 1 + 2 * self.mean.numel()
+
     def normalize(self, x: Tensor) -> Tensor:
         return ((x - self.mean) * torch.rsqrt(self.var + EPS)).clamp(-self.clip, self.clip)
 

@@ -203,9 +203,10 @@ def pair(request, tmp_path_factory):
     local CPU runs; torch.distributed's sum is held to it by the torchrun test (the same run, bit
     for bit) and to its failures by the raising-worker test."""
     run_dir = tmp_path_factory.mktemp(f"replicas-{request.param}")
-    # Normalization statistics too: every replica adds every rank's moments, so they stay identical.
+    # Normalization statistics too: every replica adds every rank's moments, so they stay identical
+    # (the observations' with the first gradients, the returns' before the update: reward_stats_first).
     train_config = load_config(compose_config(*DA2C, "total_steps=1000", "env.num_envs=4", "model.normalize_obs=true",
-                                              "algo.normalize_reward=true"))
+                                              "algo.normalize_reward=true", "algo.reward_stats_first=true"))
     configs = {**{name: update_config(name) for name in OPTIMIZERS}, "ppo": ppo_config(),
                "ppo_lstm": ppo_config(*RECURRENT), "ppo_lstm_pieces": ppo_config(*RECURRENT, *PIECES)}
     meeting, _kept, on_failure = rendezvous(request.param)

@@ -145,6 +145,41 @@ def test_the_statistics_learn_in_training_and_stay_frozen_in_evaluation(tmp_path
     assert {"obs_norm.mean", "obs_norm.var", "obs_norm.count", "return_norm.var"} <= set(saved)
 
 
+@pytest.mark.parametrize("first", [False, True])
+def test_reward_stats_first_scales_each_rollout_by_statistics_that_include_its_returns(tmp_path, first):
+    """algo.reward_stats_first: a rollout's rewards are divided by the std of every discounted
+    return so far, its own included (the first rollout: its own); by default, by those before it
+    (the first rollout: not at all). Both end the update with the same statistics."""
+    config = load_config(compose_config("env=pendulum", "env.vectorization=sync", "env.num_envs=2", "algo=a2c",
+                                        "algo.n_steps=6", "algo.gamma=0.9", "algo.normalize_reward=true",
+                                        "algo.reward_scale=1.0", "total_steps=24", f"algo.reward_stats_first={first}"))
+    trainer = build_trainer(config, tmp_path)
+    learner, algorithm = trainer.learner, trainer.learner.agent.algorithm
+    seen = []
+    scaled_by_algorithm = algorithm.learning_rewards
+    algorithm.learning_rewards = lambda batch: seen.append((batch, scaled_by_algorithm(batch))) or seen[-1][1]
+    try:
+        for _ in range(2):
+            learner.update()
+    finally:
+        learner.close()
+    returns_so_far = []  # R_t = 0.9 R_(t-1) + r_t per env, restarted after an episode's end
+    carry = np.zeros(2)
+    for index, (batch, scaled) in enumerate(seen):
+        rewards, done, valid = batch.rewards.numpy(), batch.done.numpy(), batch.valid.numpy()
+        for t in range(rewards.shape[0]):
+            carry = np.where(valid[t], 0.9 * carry + rewards[t], carry)
+            returns_so_far += list(carry[valid[t]])
+            carry = np.where(done[t], 0.0, carry)
+        before = np.array(returns_so_far[:-int(valid.sum())])
+        counted = np.array(returns_so_far) if first else before
+        std = np.sqrt(counted.var() + 1e-8) if counted.size else 1.0  # no returns yet: not scaled
+        np.testing.assert_allclose(scaled.numpy(), np.clip(rewards / std, -10, 10), rtol=1e-5)
+        assert (index > 0 or first) == (std != 1.0)
+    assert float(learner.policy.return_norm.count) == len(returns_so_far)
+    np.testing.assert_allclose(float(learner.policy.return_norm.var), np.var(returns_so_far), rtol=1e-5)
+
+
 @pytest.mark.parametrize("fmt", ["torchscript", "onnx"])
 def test_an_exported_policy_takes_raw_observations(tmp_path, fmt):
     run = tmp_path / "run"

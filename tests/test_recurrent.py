@@ -344,6 +344,9 @@ def test_the_novel_presets_are_recurrent_where_the_algorithm_can_be():
     assert (ppo.algo.n_steps, ppo.algo.batch_size, ppo.env.num_envs, ppo.total_steps) == (32, 512, 16, 100_000)
     pendulum = load_config(compose_config("algo=ppo", "env=pendulum_novel"))
     assert (pendulum.model.recurrent, pendulum.algo.normalize_reward, pendulum.model.sde) == ("lstm", True, True)
+    assert pendulum.algo.reward_stats_first and not pendulum.model.normalize_obs
+    # 4 envs x 1024 steps, minibatches of one 128-step piece of one env's sequence
+    assert (pendulum.algo.n_steps, pendulum.algo.batch_size, pendulum.algo.sequence_length) == (1024, 128, 128)
     assert load_config(compose_config("algo=reinforce", "env=cartpole_novel")).model.recurrent == "none"
 
 
@@ -361,7 +364,7 @@ def test_a_continuous_recurrent_policy_exports_with_its_state(tmp_path):
 
     run = tmp_path / "pendulum"
     train(compose_config(*SMOKE, "algo=ppo", "env=pendulum_novel", "total_steps=300", "algo.n_steps=16",
-                         "algo.batch_size=16", "algo.n_epochs=1", "model.recurrent=gru", "model.recurrent_hidden=8"),
+                         "algo.batch_size=16", "algo.sequence_length=null", "algo.n_epochs=1", "model.recurrent=gru", "model.recurrent_hidden=8"),
           run)
     for fmt in ("torchscript", "onnx"):  # each checked against the checkpoint over sequences as it is written
         path = export_run(run, format=fmt, checkpoint="last", out=tmp_path / f"policy.{fmt}")

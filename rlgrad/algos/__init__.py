@@ -24,6 +24,7 @@ class Algorithm(Protocol):
     batch's normalization ``statistics``, and the state a checkpoint keeps."""
 
     shared_terms: tuple[str, ...]  # loss terms averaged over the world before keep_going sees them
+    statistics_first: tuple[str, ...]  # normalization statistics this batch joins before its update, not after
 
     def collect(self, max_episodes: int | None = None) -> Any: ...
 

@@ -42,6 +42,10 @@ class ActorCriticConfig(AlgoConfig):
                                  example="algo.normalize_reward=true algo.reward_scale=1.0")
     reward_clip: float = key(10.0, "the clip of normalize_reward's scaled rewards",
                              example="algo.normalize_reward=true algo.reward_clip=5")
+    reward_stats_first: bool = key(False, "normalize_reward: add each rollout's discounted returns to the statistics "
+                                   "before its rewards are scaled (VecNormalize's order: the first rollout is scaled "
+                                   "by its own returns instead of not at all); false: after its update",
+                                   example="algo.normalize_reward=true algo.reward_stats_first=true")
 
     def check(self, config) -> None:
         super().check(config)
@@ -83,6 +87,7 @@ class ActorCritic(OneGradientStep):
         self.collector = collector
         # algo.normalize_reward: each env's discounted return so far (carried across rollouts).
         self.return_carry = torch.zeros(collector.num_envs) if collector is not None else None
+        self.statistics_first = ("return_norm",) if cfg.normalize_reward and cfg.reward_stats_first else ()
 
     def collect(self, max_episodes: int | None = None) -> Rollout:
         """``n_steps`` steps of every env. An episode budget (``max_episodes``) cannot cut a
@@ -99,7 +104,8 @@ class ActorCritic(OneGradientStep):
         return rewards * self.cfg.reward_scale
 
     def statistics(self, batch: Rollout) -> dict[str, torch.Tensor]:
-        """The data this batch adds to the policy's normalization statistics (after the update)."""
+        """The data this batch adds to the policy's normalization statistics (after the update, or
+        before it for the names in ``statistics_first``)."""
         out = {}
         if self.policy.obs_norm is not None:
             out["obs_norm"] = batch.new_observations()

@@ -10,6 +10,7 @@ class OneGradientStep:
     """One gradient step per collected batch, stopped by nothing (REINFORCE, A2C, n-step)."""
 
     shared_terms: tuple[str, ...] = ()
+    statistics_first: tuple[str, ...] = ()  # statistics added before the update's first step, not after its last
 
     def minibatches(self, batch: Any, at_step: int = 0, world: Any = None) -> Iterator[Any]:
         yield batch

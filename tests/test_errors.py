@@ -90,6 +90,8 @@ BAD_TRAIN_ARGS = [
      "algo.batch_size=12 is invalid with model.recurrent: a minibatch holds whole sequences of 8 rows"),
     (["algo=ppo", "algo.sequence_length=8"], "algo.sequence_length=8 is for recurrent policies: set "
      "model.recurrent=lstm|gru, or drop algo.sequence_length"),
+    (["algo.reward_stats_first=true"], "algo.reward_stats_first=true orders the statistics of "
+     "algo.normalize_reward, which is off: set algo.normalize_reward=true too"),
     (["resume=/definitely/not/here"], "resume=/definitely/not/here: no such directory"),
     (["algo.lr=="], "cannot parse override 'algo.lr=='"),
     (["--flag"], None),

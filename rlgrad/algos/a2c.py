@@ -13,6 +13,7 @@ from typing import TYPE_CHECKING
 from rlgrad.algos.base import OneGradientStep
 from rlgrad.algos.registry import AlgorithmSpec, register
 from rlgrad.config.schema import AlgoConfig, key, need
+from rlgrad.errors import ConfigError
 from rlgrad.lazy import lazy_import
 
 if TYPE_CHECKING:
@@ -55,6 +56,9 @@ class ActorCriticConfig(AlgoConfig):
         need(self.entropy_coef >= 0, "algo.entropy_coef", self.entropy_coef, ">= 0")
         need(self.reward_scale > 0, "algo.reward_scale", self.reward_scale, "> 0")
         need(self.reward_clip > 0, "algo.reward_clip", self.reward_clip, "> 0")
+        if self.reward_stats_first and not self.normalize_reward:
+            raise ConfigError("algo.reward_stats_first=true orders the statistics of algo.normalize_reward, which is "
+                              "off: set algo.normalize_reward=true too, or drop algo.reward_stats_first")
 
     def reward_normalization(self) -> float | None:
         return self.reward_clip if self.normalize_reward else None

@@ -7,10 +7,10 @@
 # VecNormalize's order: each rollout's rewards scaled by statistics that include its own returns
 # (algo.reward_stats_first). The minibatch is one 128-step piece of one env's sequence, replayed
 # from the state the env held before it (algo.sequence_length). Two deviations, tuned on seeds
-# 100-104 (docs/recurrent.md): a linear learning rate (the constant one oscillates to the end:
-# seed 101 at -233 to -453 over the last 40k steps) and raw observations (cos and sin are in
-# [-1, 1] already; with the zoo's normalized ones the mean was -191, worst -234, with raw ones
-# -176, worst -196).
+# 100-104 (docs/recurrent.md): a linear learning rate (with the constant one the evaluations still
+# swing at the end: seed 101 at -183, -453, -233 at 60k, 80k, 100k) and raw observations (cos and
+# sin are within [-1, 1] already; with the zoo's normalized ones the mean was -191, worst -234,
+# with raw ones -176, worst -196).
 model:
   recurrent: lstm
   recurrent_hidden: 64

@@ -16,9 +16,9 @@ A recurrent policy's state (``model.recurrent``) is carried here, one row per en
 ``starts[t]`` marks the rows whose observation is an episode's first (after ``envs.reset`` and
 after each autoreset row, whose observation is the reset one), where the policy reads the initial
 state. The autoreset row itself still reads the ended episode's state: its only use is V of that
-episode's final observation, a truncation's bootstrap. Each rollout keeps the state it started
-with (``initial_state``), so the update replays every env's sequence from there, and the state
-before each step (``states``), where PPO replays pieces of the sequences (``algo.sequence_length``).
+episode's final observation, a truncation's bootstrap. Each rollout keeps the state before each
+step (``states``): the update replays every env's sequence from the first (``initial_state``), and
+PPO's ``algo.sequence_length`` pieces of the sequences from their own first.
 """
 
 from __future__ import annotations
@@ -66,10 +66,14 @@ class Rollout:
     steps: int  # real env transitions in this rollout
     episodes: EpisodeStats
     starts: Tensor | None = None  # [T + 1, N] bool: obs[t] is the first observation of an episode
-    initial_state: Tensor | None = None  # [N, state_size]: a recurrent policy's state before obs[0]
-    # [T, N, state_size]: the state each env held before acting on obs[t] (states[0] is initial_state),
-    # where PPO's algo.sequence_length replays pieces of a column from their own first state.
+    # [T, N, state_size]: a recurrent policy's state each env held before acting on obs[t]: A2C and
+    # PPO replay whole columns from states[0], PPO's algo.sequence_length pieces from their first.
     states: Tensor | None = None
+
+    @property
+    def initial_state(self) -> Tensor | None:
+        """``[N, state_size]``: a recurrent policy's state before ``obs[0]``; None for a feed-forward one."""
+        return None if self.states is None else self.states[0]
 
     def new_observations(self) -> Tensor:
         """The observations this rollout brought (obs[0] came with the previous one), as rows."""
@@ -193,7 +197,6 @@ class Collector:
         valid = np.empty((T, N), dtype=bool)
         starts = np.empty((T + 1, N), dtype=bool)
         starts[0] = self.episode_start
-        initial_state = None if self.state is None else self.state.clone()
         states = None if self.state is None else torch.empty((T,) + self.state.shape, dtype=self.state.dtype,
                                                                device=self.device)
         stats = EpisodeStats()
@@ -234,7 +237,6 @@ class Collector:
             steps=int(valid.sum()),
             episodes=stats,
             starts=torch.from_numpy(starts).to(self.device),
-            initial_state=initial_state,
             states=states,
         )
 

@@ -105,12 +105,11 @@ def make_rollout(T: int = 6, N: int = 4) -> Rollout:
     starts = torch.zeros(T + 1, N, dtype=torch.bool)  # a recurrent policy's: the row after each autoreset row
     starts[1:] = ~valid
     starts[0, N - 1] = True  # one env begins an episode with the rollout; the others go on with theirs
-    initial = torch.randn(N, RECURRENT_STATE, generator=g)
     return Rollout(
         obs=torch.randn(T + 1, N, 4, generator=g), actions=torch.randint(0, 2, (T, N), generator=g),
         rewards=torch.rand(T, N, generator=g), terminated=terminated, done=done, valid=valid,
         steps=int(valid.sum()), episodes=EpisodeStats(), starts=starts,
-        initial_state=initial, states=torch.cat([initial.unsqueeze(0), torch.randn(T - 1, N, RECURRENT_STATE, generator=g)]),
+        states=torch.randn(T, N, RECURRENT_STATE, generator=g),
     )
 
 
@@ -119,7 +118,7 @@ def envs_slice(batch: Rollout, start: int, stop: int) -> Rollout:
     return Rollout(obs=batch.obs[:, cols], actions=batch.actions[:, cols], rewards=batch.rewards[:, cols],
                    terminated=batch.terminated[:, cols], done=batch.done[:, cols], valid=batch.valid[:, cols],
                    steps=int(batch.valid[:, cols].sum()), episodes=EpisodeStats(), starts=batch.starts[:, cols],
-                   initial_state=batch.initial_state[cols], states=batch.states[:, cols])
+                   states=batch.states[:, cols])
 
 
 def update_config(optimizer: str):
@@ -273,7 +272,8 @@ def test_two_recurrent_ppo_workers_take_the_steps_of_one_process_cut_by_global_e
         torch.testing.assert_close(params, params_one, atol=1e-5, rtol=0)
     # The sequences matter: another initial state gives another update.
     other = envs_slice(batch, 0, 4)
-    other.initial_state = torch.zeros_like(batch.initial_state)
+    other.states = other.states.clone()
+    other.states[0] = 0.0
     assert (one_update(config, other, LocalWorld())[1] - params_one).abs().max() > 1e-5
 
 

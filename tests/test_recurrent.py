@@ -204,7 +204,7 @@ def every_step_starts(T: int, N: int, state_size: int) -> Rollout:
     return Rollout(obs=torch.randn(T + 1, N, 4, generator=g), actions=torch.randint(0, 2, (T, N), generator=g),
                    rewards=torch.rand(T, N, generator=g), terminated=done.clone(), done=done, valid=valid,
                    steps=T * N, episodes=EpisodeStats(), starts=torch.ones(T + 1, N, dtype=torch.bool),
-                   initial_state=torch.randn(N, state_size, generator=g))  # read nowhere: every step starts anew
+                   states=torch.randn(T, N, state_size, generator=g))  # read nowhere: every step starts anew
 
 
 class Given:

@@ -277,7 +277,7 @@ def verdict(ratio: float, better_low: bool, words: tuple[str, str]) -> str:
     return f"rlgrad {factor:.2f}x {words[0] if good else words[1]}"
 
 
-def time_rows(runs: dict) -> list[list[str]]:
+def time_rows(runs: dict, env: str) -> list[list[str]]:
     def cells(key: str, fn, fmt: str) -> tuple[list[str], list[float]]:
         out, values = [], []
         for side in ("rlgrad", "sb3"):
@@ -290,16 +290,16 @@ def time_rows(runs: dict) -> list[list[str]]:
 
     rows = []
     for label, key, fn, fmt, better_low, words in (
-        ("CartPole-v1 time to solve, whole process, median (s)", "seconds", statistics.median, ".2f", True, ("faster", "slower")),
-        ("CartPole-v1 time to solve, whole process, worst (s)", "seconds", max, ".2f", True, ("faster", "slower")),
-        ("CartPole-v1 env steps to solve, median", "steps", statistics.median, ",.0f", True, ("fewer", "more")),
-        ("CartPole-v1 env steps to solve, worst", "steps", max, ",.0f", True, ("fewer", "more")),
+        (f"{env} time to solve, whole process, median (s)", "seconds", statistics.median, ".2f", True, ("faster", "slower")),
+        (f"{env} time to solve, whole process, worst (s)", "seconds", max, ".2f", True, ("faster", "slower")),
+        (f"{env} env steps to solve, median", "steps", statistics.median, ",.0f", True, ("fewer", "more")),
+        (f"{env} env steps to solve, worst", "steps", max, ",.0f", True, ("fewer", "more")),
     ):
         (a, b), (va, vb) = cells(key, fn, fmt)
         ratio = va / vb if vb else 0.0
         rows.append([label, a, b, f"{ratio:.2f}", verdict(ratio, better_low, words)])
     solved = [f"{sum(r['solved'] for r in runs[side])}/{len(runs[side])}" for side in ("rlgrad", "sb3")]
-    rows.append(["CartPole-v1 seeds solved within the budget", *solved, "", ""])
+    rows.append([f"{env} seeds solved within the budget", *solved, "", ""])
     return rows
 
 
@@ -451,7 +451,7 @@ def main() -> None:
     md, js = args.out_dir / f"{setup.stem}.md", args.out_dir / f"{setup.stem}.json"
     old = json.loads(js.read_text()) if args.update and js.exists() else {}
     kept = merge_previous(result, old, list(setup.sps_envs))
-    rows = (time_rows(result["time_to_solve"]) if "time_to_solve" in result else []) + (
+    rows = (time_rows(result["time_to_solve"], setup.solve_env) if "time_to_solve" in result else []) + (
         sps_rows(result["steps_per_second"]) if "steps_per_second" in result else [])
     result["table"] = rows
 

@@ -155,9 +155,15 @@ def test_reward_stats_first_scales_each_rollout_by_statistics_that_include_its_r
                                         "algo.reward_scale=1.0", "total_steps=24", f"algo.reward_stats_first={first}"))
     trainer = build_trainer(config, tmp_path)
     learner, algorithm = trainer.learner, trainer.learner.agent.algorithm
-    seen = []
+    seen = []  # (batch, the rewards its update learned)
     scaled_by_algorithm = algorithm.learning_rewards
-    algorithm.learning_rewards = lambda batch: seen.append((batch, scaled_by_algorithm(batch))) or seen[-1][1]
+
+    def recorded(batch):
+        scaled = scaled_by_algorithm(batch)
+        seen.append((batch, scaled))
+        return scaled
+
+    algorithm.learning_rewards = recorded
     try:
         for _ in range(2):
             learner.update()

@@ -116,7 +116,7 @@ SETUPS = {
         "5,000 steps, mid-rollout.",
     )),
     # configs/tuned/ppo_cartpole_novel.yaml against sb3-contrib's RecurrentPPO, both from the zoo's ppo_lstm.yml.
-    # rlgrad's preset deviates from the zoo (a GRU, 16 envs); the comparison runs the zoo's settings.
+    # The preset is the zoo's; the overrides pin the zoo's envs and LSTM should the preset ever deviate.
     "ppo_lstm": Setup(("algo=ppo", "env=cartpole_novel", "env.num_envs=8", "model.recurrent=lstm"), 100_000, 100_000, {
         "cartpole_novel": ([], "CartPoleNoVel-v1", 20_000),
     }, "rlgrad recurrent PPO (rl-zoo settings)", "sb3-contrib RecurrentPPO (rl-zoo settings)", "compare_ppo_lstm", (

@@ -338,10 +338,10 @@ def test_mask_velocity_zeroes_the_velocities(env_id, masked):
 def test_the_novel_presets_are_recurrent_where_the_algorithm_can_be():
     ppo = load_config(compose_config("algo=ppo", "env=cartpole_novel"))
     assert ppo.env.wrappers == ["MaskVelocity"] and ppo.env.name == "cartpole_novel"
-    assert (ppo.model.recurrent, ppo.model.recurrent_hidden, ppo.model.hidden) == ("gru", 64, [64])
+    assert (ppo.model.recurrent, ppo.model.recurrent_hidden, ppo.model.hidden) == ("lstm", 64, [64])
     assert ppo.model.normalize_obs and ppo.model.init == "default" and not ppo.model.shared
-    # the whole rollout one minibatch: 16 sequences of 32 steps
-    assert (ppo.algo.n_steps, ppo.algo.batch_size, ppo.env.num_envs, ppo.total_steps) == (32, 512, 16, 100_000)
+    # the whole rollout one minibatch: 8 sequences of 32 steps
+    assert (ppo.algo.n_steps, ppo.algo.batch_size, ppo.env.num_envs, ppo.total_steps) == (32, 256, 8, 100_000)
     pendulum = load_config(compose_config("algo=ppo", "env=pendulum_novel"))
     assert (pendulum.model.recurrent, pendulum.algo.normalize_reward, pendulum.model.sde) == ("lstm", True, True)
     assert pendulum.algo.reward_stats_first and not pendulum.model.normalize_obs

@@ -99,10 +99,10 @@ LONG_EVAL_SEEDS = 1_000_000  # the long evaluation's env seeds start here: no st
 
 
 def run_env(env: str, seeds: list[int], extra: list[str], scratch: Path, long_episodes: int) -> list[dict]:
-    budget = ZOO[env]["budget"]
+    row = ZOO[env]
+    budget = row["budget"]
     runs = []
     for seed in seeds:
-        row = ZOO[env]
         overrides = [f"algo={TRAINS.get(ALGO, ALGO)}", f"env={row.get('preset', env)}", f"seed={seed}",
                      f"total_steps={budget}", f"eval.every_steps={budget // EVALS}",
                      f"eval.episodes={EVAL_EPISODES}", "eval.deterministic=true", "stop_return=null",

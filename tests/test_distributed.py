@@ -504,7 +504,7 @@ def test_sigint_stops_every_worker_and_saves(tmp_path, mode):
     ("algo=da2c",),
     # A recurrent policy: the envs' states on every rank, minibatches of global env columns.
     ("algo=ppo", "env=cartpole_novel", "parallel=sync", "parallel.workers=2", "algo.n_epochs=2",
-     "model.recurrent_hidden=16"),
+     "algo.batch_size=64", "model.recurrent_hidden=16"),
 ], ids=["da2c", "ppo-lstm"])
 def test_torchrun_standalone_smoke_run(tmp_path, run):
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}

@@ -77,8 +77,8 @@ def test_a2c_gaussian_policy_improves_on_pendulum(tmp_path):
 def test_recurrent_ppo_learns_cartpole_without_velocities(tmp_path):
     # env=cartpole_novel hides both velocities: the preset's MLP control (model.recurrent=none,
     # the same settings) stays below 60 over its whole 100k steps; the LSTM policy passes 150 in
-    # its first 30k (seed 100 here: 107 at 5k, 97 at 10k, 174 at 15k; this budget decays the rates
-    # faster than the preset's 100k). Stopped as soon as it is past 150.
+    # its first 30k (seed 100 here: 35 at 5k, 220 at 10k; this budget decays the rates faster than
+    # the preset's 100k). Stopped as soon as it is past 150.
     summary = train(compose_config("algo=ppo", "env=cartpole_novel", "total_steps=30000", "stop_return=150",
                                    "eval.every_steps=5000", "eval.episodes=10", "progress=none", "seed=100"), tmp_path)
     assert summary["best_eval_return"] > 150, summary

@@ -288,7 +288,7 @@ def recurrent_run(tmp_path_factory):
 
     directory = tmp_path_factory.mktemp("recurrent") / "run"
     train(compose_config(*SMOKE, "algo=ppo", "env=cartpole_novel", "total_steps=600", "algo.n_epochs=2",
-                         "model.recurrent_hidden=16", "model.normalize_obs=true"), directory)
+                         "algo.batch_size=64", "model.recurrent_hidden=16", "model.normalize_obs=true"), directory)
     return directory
 
 
@@ -340,8 +340,9 @@ def test_the_novel_presets_are_recurrent_where_the_algorithm_can_be():
     assert ppo.env.wrappers == ["MaskVelocity"] and ppo.env.name == "cartpole_novel"
     assert (ppo.model.recurrent, ppo.model.recurrent_hidden, ppo.model.hidden) == ("lstm", 64, [64])
     assert ppo.model.normalize_obs and ppo.model.init == "default" and not ppo.model.shared
-    # the whole rollout one minibatch: 8 sequences of 32 steps
-    assert (ppo.algo.n_steps, ppo.algo.batch_size, ppo.env.num_envs, ppo.total_steps) == (32, 256, 8, 100_000)
+    # 16 envs x 32 steps in minibatches of 8 whole sequences (the zoo's 256 rows), gamma 0.99
+    assert (ppo.algo.n_steps, ppo.algo.batch_size, ppo.env.num_envs, ppo.total_steps) == (32, 256, 16, 100_000)
+    assert ppo.algo.gamma == 0.99
     pendulum = load_config(compose_config("algo=ppo", "env=pendulum_novel"))
     assert (pendulum.model.recurrent, pendulum.algo.normalize_reward, pendulum.model.sde) == ("lstm", True, True)
     assert pendulum.algo.reward_stats_first and not pendulum.model.normalize_obs

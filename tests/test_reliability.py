@@ -33,7 +33,8 @@ RESUME_RUN = ("experiment=smoke", "progress=none", "total_steps=3000", "checkpoi
     ("sync", ("algo=ppo", "algo.n_steps=32", "algo.batch_size=16", "algo.n_epochs=2", "algo.clip_range_schedule=linear",
               "model.normalize_obs=true", "algo.normalize_reward=true")),
     # A recurrent policy stopped mid-episode: each env's state is the collector's, in the checkpoint.
-    ("sync", ("algo=ppo", "env=cartpole_novel", "algo.n_epochs=2", "model.recurrent_hidden=16")),
+    ("sync", ("algo=ppo", "env=cartpole_novel", "algo.n_epochs=2", "algo.batch_size=64",
+              "model.recurrent_hidden=16")),
     ("sync", ("env=cartpole_novel", "model.recurrent=lstm", "model.recurrent_hidden=16")),
 ], ids=["vector", "sync", "sync-sde", "sync-ppo", "sync-ppo-lstm", "sync-a2c-lstm"])
 def test_resume_from_a_checkpoint_matches_the_uninterrupted_run(tmp_path, vectorization, extra, capsys):

@@ -1,13 +1,14 @@
 # @package _global_
-# Recurrent PPO on CartPole without velocities: rl-zoo's hyperparams/ppo_lstm.yml CartPoleNoVel-v1,
-# as is. 8 envs x 32 steps, the whole 256-row rollout as one minibatch (8 whole env sequences),
-# 20 epochs, gamma 0.98, GAE 0.8, lr lin_0.001, clip_range lin_0.2, no entropy bonus, 100k steps.
-# The policy of the zoo's published CartPoleNoVel-v1 agent: an LSTM of 64 units for the actor and
-# another for the critic (enable_critic_lstm), then one ReLU layer of 64 each (net_arch pi=[64],
-# vf=[64]), torch's default initialization (ortho_init False), observations normalized (norm_obs,
-# not norm_reward). On tuning seeds 101-108 these settings ended at a mean of 468.5 (worst 384.1);
-# the earlier preset's GRU and 16 envs (picked on seeds 101-102) at 392.5 (worst 143.0), with
-# gamma 0.99 beside them 445.2, the zoo's with gamma 0.99 449.2 (docs/recurrent.md).
+# Recurrent PPO on CartPole without velocities: rl-zoo's hyperparams/ppo_lstm.yml CartPoleNoVel-v1
+# with two deviations, 16 envs instead of 8 and gamma 0.99 instead of 0.98. So 16 envs x 32 steps,
+# minibatches of the zoo's 256 rows (8 whole env sequences, two per epoch), 20 epochs, GAE 0.8,
+# lr lin_0.001, clip_range lin_0.2, no entropy bonus, 100k steps. The policy of the zoo's published
+# CartPoleNoVel-v1 agent: an LSTM of 64 units for the actor and another for the critic
+# (enable_critic_lstm), then one ReLU layer of 64 each (net_arch pi=[64], vf=[64]), torch's default
+# initialization (ortho_init False), observations normalized (norm_obs, not norm_reward).
+# Why: the runs that miss 475 drive the cart off the track (|x| > 2.4) with the pole upright; a
+# longer horizon and twice the data per update fix more of them. On tuning seeds 201-216 these
+# settings ended >= 475 on 14 of 16, the zoo's as they are on 4 of 8 (docs/recurrent.md).
 model:
   recurrent: lstm
   recurrent_hidden: 64
@@ -17,9 +18,9 @@ model:
   normalize_obs: true
 algo:
   n_steps: 32
-  batch_size: ${rlgrad.product:${algo.n_steps},${env.num_envs},${parallel.workers}}
+  batch_size: 256
   gae_lambda: 0.8
-  gamma: 0.98
+  gamma: 0.99
   n_epochs: 20
   entropy_coef: 0.0
   lr: 0.001
@@ -27,5 +28,5 @@ algo:
   clip_range: 0.2
   clip_range_schedule: linear
 env:
-  num_envs: 8
+  num_envs: 16
 total_steps: 100000

@@ -178,7 +178,8 @@ def markdown(rows: list[dict], machine: str) -> str:
     lines = [
         f"# rlgrad {ALGO.upper()} presets vs rl-baselines3-zoo {ALGO.upper()}", "",
         f"`python benchmarks/zoo.py --algo {ALGO}` ({machine}). rlgrad: `rlgrad train algo={TRAINS.get(ALGO, ALGO)} "
-        f"env=<env>` (the env's preset, tuned/{TRAINS.get(ALGO, ALGO)}_<env>.yaml), {rows[0]['seeds'] if rows else SEEDS} seeds, the zoo's budget, final deterministic evaluation over "
+        f"env=<env>` (the env's preset, tuned/{TRAINS.get(ALGO, ALGO)}_<env>.yaml), each row's seeds (how many: in "
+        "brackets), the zoo's budget, final deterministic evaluation over "
         f"{EVAL_EPISODES} episodes; mean ± sample std and IQM over seeds, 95 % bootstrap CI of the mean over seeds. "
         "zoo: its benchmark.md, one run, ± over evaluation episodes (another protocol).", "",
         "Long evaluation: each run's last policy over more episodes, on start states of their own; the mean over "
@@ -191,7 +192,7 @@ def markdown(rows: list[dict], machine: str) -> str:
         long = ("-" if r.get("long_mean") is None else
                 f"{r['long_mean']:.1f} ({r['long_worst']:.1f}), {r['long_episodes']} episodes")
         zoo = f"{r['zoo_mean']}" + ("" if r["zoo_std"] is None else f" ± {r['zoo_std']}")
-        lines.append(f"| {r['id']} | {r['budget']:,} | {r['mean']:.1f} ± {r['std']:.1f} | {r['iqm']:.1f} | "
+        lines.append(f"| {r['id']} | {r['budget']:,} | {r['mean']:.1f} ± {r['std']:.1f} ({r['seeds']}) | {r['iqm']:.1f} | "
                      f"{r['ci_low']:.1f} to {r['ci_high']:.1f} | {r['worst']:.1f} (seed {r['worst_seed']}) | {long} | "
                      f"{zoo} ({r['zoo_env']}) | {'yes' if r['beats_zoo'] else 'no'} | "
                      f"{r['seconds']:.0f} | {r['sps']:,.0f} |")

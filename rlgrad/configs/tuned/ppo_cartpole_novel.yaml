@@ -7,8 +7,10 @@
 # (enable_critic_lstm), then one ReLU layer of 64 each (net_arch pi=[64], vf=[64]), torch's default
 # initialization (ortho_init False), observations normalized (norm_obs, not norm_reward).
 # Why: the runs that miss 475 drive the cart off the track (|x| > 2.4) with the pole upright; a
-# longer horizon and twice the data per update fix more of them. On tuning seeds 201-216 these
-# settings ended >= 475 on 14 of 16, the zoo's as they are on 4 of 8 (docs/recurrent.md).
+# longer horizon and twice the data per update fix more of them. On seeds 201-216 (chosen on
+# 201-208) these settings ended >= 475 on 14 of 16, the zoo's as they are on 7; on seeds 0-4 and
+# 10-14 on 7 of 10, the zoo's also on 7 (docs/recurrent.md). With fewer than 8 envs, name a
+# batch_size that divides the rollout: algo.batch_size=128 with env.num_envs=4.
 model:
   recurrent: lstm
   recurrent_hidden: 64

@@ -1,27 +1,35 @@
 # @package _global_
-# rl-baselines3-zoo's hyperparams/ppo.yml Hopper-v3 (rlgrad runs v5), as is: normalize
-# (observations and rewards), 1 env x 512 steps, minibatches of 32, 5 epochs, lr 9.80828e-5, clip
-# 0.2, GAE 0.99, gamma 0.999, entropy 2.29519e-3, value 0.835671, max_grad_norm 0.7; separate
-# 256-256 ReLU actor and critic networks with torch's initialization (ortho_init False) and an
-# initial log-std of -2; 1M steps.
+# CleanRL's ppo_continuous_action.py defaults (the source of the 2,382.9 reference on Hopper-v4),
+# not rl-baselines3-zoo's Hopper-v3 settings: those (1 env x 512 steps, minibatches of 32, lr
+# 9.8e-5, gamma 0.999, 256-256 ReLU, log-std -2) stood near 1,000 and then fell, ending at 569 on
+# seeds 0-2 (docs/algorithms/ppo.md). So: normalize (observations and rewards, clipped at 10), 1
+# env x 2048 steps, minibatches of 64, 10 epochs, lr 3e-4 annealed linearly, clip 0.2 with the
+# value prediction clipped at 0.2 too, gamma 0.99, GAE 0.95, no entropy bonus, max_grad_norm 0.5;
+# separate 64-64 tanh actor and critic networks, orthogonal initialization, initial log-std 0;
+# 1M steps. Where it differs from CleanRL: the value loss is SB3's (G - V_clipped)^2 at
+# value_coef 0.5, not CleanRL's 0.5 * max of the clipped and unclipped squares, and the
+# normalization statistics are updated once per rollout. Checked on seed 201 only (3,516.7 at 1M).
 model:
   normalize_obs: true
-  hidden: [256, 256]
-  activation: relu
-  init: default
-  log_std_init: -2
+  hidden: [64, 64]
+  activation: tanh
+  init: orthogonal
+  log_std_init: 0.0
 algo:
   normalize_reward: true
-  n_steps: 512
-  batch_size: 32
-  n_epochs: 5
-  lr: 9.80828e-5
+  reward_stats_first: true
+  n_steps: 2048
+  batch_size: 64
+  n_epochs: 10
+  lr: 3.0e-4
+  lr_schedule: linear
   clip_range: 0.2
-  gae_lambda: 0.99
-  gamma: 0.999
-  entropy_coef: 0.00229519
-  value_coef: 0.835671
-  max_grad_norm: 0.7
+  clip_range_vf: 0.2
+  gae_lambda: 0.95
+  gamma: 0.99
+  entropy_coef: 0.0
+  value_coef: 0.5
+  max_grad_norm: 0.5
 env:
   num_envs: 1
 total_steps: 1000000

@@ -18,8 +18,8 @@ zoo's ``ppo_lstm.yml`` settings (its time to solve and steps/s are on CartPoleNo
 2. Training steps/s, no evaluation, each side at its default for the env: rlgrad's ``train_sps``
    from ``summary.json`` (env steps / training seconds, evaluation excluded); SB3's env steps /
    seconds of ``model.learn()`` alone. Median of ``--repeats`` runs. A2C: CartPole, Acrobot,
-   LunarLander; PPO: CartPole and LunarLander (the zoo's 16 envs x 1024 steps there: a rollout is
-   16,384 steps, so give ``--sps-steps`` two rollouts or more).
+   LunarLander; PPO: CartPole, LunarLander (the zoo's 16 envs x 1024 steps there: a rollout is
+   16,384 steps, so give ``--sps-steps`` two rollouts or more) and HalfCheetah-v5 (1 env x 512 steps).
 
 rlgrad runs in this interpreter, SB3 in ``--sb3-python`` (default ``.venv-bench/bin/python`` where
 it exists, else this interpreter): ``make bench-venv`` creates ``.venv-bench``, the lock plus
@@ -100,12 +100,18 @@ SETUPS = {
         # 6 rollouts of 16 x 1024 on both sides: rlgrad counts only real transitions (a rollout holds
         # fewer than its 16,384 rows), so 98,304 would take it a 7th.
         "lunarlander": (["env=lunarlander"], "LunarLander-v3", 96_000),
+        # 1 env x 512 steps, 160 minibatch steps per rollout: 40 rollouts.
+        "halfcheetah": (["env=halfcheetah"], "HalfCheetah-v5", 20_480),
     }, "rlgrad PPO (its presets)", "SB3 PPO (rl-zoo settings)", "compare_ppo", (
         "Settings: both sides run the zoo's ppo.yml (CartPole-v1: 8 envs x 32 steps, one 256-row minibatch, "
         "20 epochs, gamma 0.98, GAE 0.8, lr lin_0.001, clip_range lin_0.2; LunarLander: 16 envs x 1024 steps, "
-        "minibatches of 64, 4 epochs, gamma 0.999, GAE 0.98, entropy 0.01), and SB3's PPO defaults elsewhere "
+        "minibatches of 64, 4 epochs, gamma 0.999, GAE 0.98, entropy 0.01; HalfCheetah-v5: the zoo's HalfCheetah-v3 "
+        "entry, normalized, 1 env x 512 steps, minibatches of 64, 20 epochs, separate 256-256 ReLU networks with "
+        "log-std -2 and torch's initialization), and SB3's PPO defaults elsewhere "
         "(Adam eps 1e-5, vf_coef 0.5, max_grad_norm 0.5, advantages normalized per minibatch), and the same "
-        "network: algo=ppo takes SB3's MlpPolicy shape, separate 64-64 tanh actor and critic networks.",
+        "network: algo=ppo takes SB3's MlpPolicy shape, separate 64-64 tanh actor and critic networks "
+        "(HalfCheetah: both sides 256-256 ReLU). rlgrad computes the gradient of its MLP policies by hand "
+        "(algo.analytic_gradients, docs/algorithms/ppo.md), SB3 with autograd.",
         "Where the two PPOs still differ: gymnasium's next-step autoreset leaves rlgrad a row after each episode end that is no "
         "transition (masked out of the losses and not counted as an env step), so its rollouts and minibatches "
         "hold slightly fewer transitions than SB3's, whose DummyVecEnv resets within the step; rlgrad sets lr and "

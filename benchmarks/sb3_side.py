@@ -64,6 +64,13 @@ ZOO = {
         "LunarLander-v3": {"n_envs": 16, "n_timesteps": 1_000_000, "normalize": False,
                            "kwargs": {"n_steps": 1024, "batch_size": 64, "gae_lambda": 0.98, "gamma": 0.999,
                                       "n_epochs": 4, "ent_coef": 0.01}},
+        # HalfCheetah-v3 there (rlgrad's tuned/ppo_halfcheetah.yaml, as is): separate 256-256 ReLU networks.
+        "HalfCheetah-v5": {"n_envs": 1, "n_timesteps": 1_000_000, "normalize": True,
+                           "kwargs": {"n_steps": 512, "batch_size": 64, "gamma": 0.98, "learning_rate": 2.0633e-05,
+                                      "ent_coef": 0.000401762, "clip_range": 0.1, "n_epochs": 20, "gae_lambda": 0.92,
+                                      "max_grad_norm": 0.8, "vf_coef": 0.58096,
+                                      "policy_kwargs": {"log_std_init": -2, "ortho_init": False, "activation_fn": "relu",
+                                                        "net_arch": {"pi": [256, 256], "vf": [256, 256]}}}},
     },
     # sb3-contrib's RecurrentPPO, rl-zoo's hyperparams/ppo_lstm.yml (its PPO defaults as above).
     "ppo_lstm": {

@@ -1,4 +1,5 @@
-"""The one update step: collect, then per minibatch losses -> backward -> exchange -> clip -> check -> step.
+"""The one update step: collect, then per minibatch losses -> backward -> exchange -> clip -> check -> step
+(PPO's covered policies compute losses and gradients in one, rlgrad.analytic).
 
 A single process, every sync rank and every Hogwild worker run this same :meth:`Learner.update`;
 they differ only in their world (what ``exchange`` does with the gradients) and, for Hogwild, in
@@ -99,10 +100,12 @@ class Learner:
         totals: dict[str, float] = {}
         evaluated = 0
         for minibatch in algorithm.minibatches(batch, at_step, self.world):
-            terms = algorithm.losses(minibatch)
-            loss = terms.pop("loss")
             self.optimizer.zero_grad(set_to_none=True)
-            loss.backward()
+            terms = algorithm.analytic_losses(minibatch)  # gradients written by hand, or None: autograd's
+            if terms is None:
+                terms = algorithm.losses(minibatch)
+                terms["loss"].backward()
+            loss = terms.pop("loss")
             shared_names = [name for name in algorithm.shared_terms if name in terms]
             # The batch's steps, episodes and moments cross with the first step's gradients only.
             first = evaluated == 0

@@ -32,26 +32,36 @@ SB3_PPO_DEFAULTS = {"learning_rate": ("lr", 3e-4), "clip_range": ("clip_range", 
                     "normalize_advantage": ("normalize_advantages", True), "vf_coef": ("value_coef", 0.5),
                     "max_grad_norm": ("max_grad_norm", 0.5), "optimizer_eps": ("optimizer_eps", 1e-5)}
 # The zoo's keys that rlgrad names otherwise.
-RLGRAD_KEY = {"ent_coef": "entropy_coef", "learning_rate": "lr"}
+RLGRAD_KEY = {"ent_coef": "entropy_coef", "learning_rate": "lr", "vf_coef": "value_coef"}
 
 
-@pytest.mark.parametrize("env", ["cartpole", "lunarlander"])
+@pytest.mark.parametrize("env", ["cartpole", "lunarlander", "halfcheetah"])
 def test_the_sb3_ppo_side_runs_rlgrads_ppo_presets_settings(env):
     overrides, env_id, _ = compare.SETUPS["ppo"].sps_envs[env]
     cfg = compose_config(*compare.SETUPS["ppo"].overrides, *overrides)
     zoo = sb3_side.ZOO["ppo"][env_id]
     assert cfg.env.id == env_id
     assert (cfg.env.num_envs, cfg.total_steps) == (zoo["n_envs"], zoo["n_timesteps"])
-    assert not zoo["normalize"] and not cfg.model.normalize_obs and not cfg.algo.normalize_reward
+    assert zoo["normalize"] is cfg.model.normalize_obs is cfg.algo.normalize_reward
     kwargs = dict(zoo["kwargs"])
+    policy = kwargs.pop("policy_kwargs", None)
+    if policy is None:  # SB3's MlpPolicy: separate 64-64 tanh networks, orthogonal initialization
+        policy = {"log_std_init": 0.0, "ortho_init": True, "activation_fn": "tanh", "net_arch": {"pi": [64, 64],
+                                                                                                "vf": [64, 64]}}
+    assert (cfg.model.log_std_init, cfg.model.init == "orthogonal", cfg.model.activation) == (
+        policy["log_std_init"], policy["ortho_init"], policy["activation_fn"])
+    assert not cfg.model.shared and cfg.model.critic_hidden == [] and list(cfg.model.hidden) == policy["net_arch"]["pi"]
+    assert policy["net_arch"]["pi"] == policy["net_arch"]["vf"]
     for name in sb3_side.SCHEDULED:  # lin_<value>: rlgrad's value with a linear schedule
         value = kwargs.pop(name, None)
         key = RLGRAD_KEY.get(name, name)
         schedule = cfg.algo[f"{key}_schedule"]
         if value is None:
             assert (cfg.algo[key], schedule) == (SB3_PPO_DEFAULTS[name][1], "constant")
-        else:
+        elif isinstance(value, str):
             assert (cfg.algo[key], schedule) == (float(value.removeprefix("lin_")), "linear")
+        else:
+            assert (cfg.algo[key], schedule) == (value, "constant")
     for name, value in kwargs.items():
         assert cfg.algo[RLGRAD_KEY.get(name, name)] == value, name
     for name, (key, value) in SB3_PPO_DEFAULTS.items():

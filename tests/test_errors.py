@@ -10,7 +10,7 @@ from rlgrad.run import train
 BAD_TRAIN_ARGS = [
     (["algo=trpo"], "unknown algo 'trpo': choose one of a2c"),
     (["algo=ppo", "algo.batch_size=1000"], "algo.batch_size=1000 is invalid: it must divide the rollout of 64 rows "
-     "(algo.n_steps x env.num_envs x workers) (for example algo.batch_size=32)"),
+     "(algo.n_steps x env.num_envs x workers) (for example algo.batch_size=16)"),
     (["algo=ppo", "algo.batch_size=100"], "algo.batch_size=100 is invalid: it must divide the rollout of 64 rows"),
     (["algo=ppo", "algo.n_epochs=0"], "algo.n_epochs=0 is invalid: it must be >= 1"),
     (["algo=ppo", "algo.clip_range=0"], "algo.clip_range=0.0 is invalid: it must be > 0"),

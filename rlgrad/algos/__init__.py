@@ -20,7 +20,8 @@ __all__ = ["ALGORITHMS", "Algorithm", "AlgorithmSpec", "make_algorithm", "regist
 
 
 class Algorithm(Protocol):
-    """What a learner drives: ``collect() -> batch``, its ``minibatches``, their ``losses``, the
+    """What a learner drives: ``collect() -> batch``, its ``minibatches``, their ``losses`` (or
+    ``analytic_losses``, which write their gradients themselves), the
     batch's normalization ``statistics``, and the state a checkpoint keeps."""
 
     shared_terms: tuple[str, ...]  # loss terms averaged over the world before keep_going sees them
@@ -31,6 +32,8 @@ class Algorithm(Protocol):
     def minibatches(self, batch: Any, at_step: int, world: Any) -> Iterator[Any]: ...
 
     def losses(self, batch: Any) -> dict[str, Any]: ...
+
+    def analytic_losses(self, batch: Any) -> dict[str, Any] | None: ...  # gradients already in .grad, or None
 
     def keep_going(self, shared: dict[str, float]) -> bool: ...
 

@@ -15,6 +15,11 @@ class OneGradientStep:
     def minibatches(self, batch: Any, at_step: int = 0, world: Any = None) -> Iterator[Any]:
         yield batch
 
+    def analytic_losses(self, batch: Any) -> dict[str, Any] | None:
+        """The losses with their gradients already in the parameters' ``.grad``, or None:
+        autograd backpropagates ``losses(batch)["loss"]`` (PPO's covered policies: rlgrad.analytic)."""
+        return None
+
     def keep_going(self, shared: dict[str, float]) -> bool:
         return True
 

@@ -3,7 +3,8 @@
 One rollout of ``n_steps`` from each env (A2C's collection), GAE once over it with the policy
 that collected it, then ``n_epochs`` passes over shuffled minibatches of ``batch_size`` rows, each
 a full gradient step of the learner (``losses -> backward -> exchange -> clip -> step``) on
-:func:`rlgrad.losses.ppo_loss`.
+:func:`rlgrad.losses.ppo_loss`; for a feed-forward MLP policy the loss and its gradient come from
+:mod:`rlgrad.analytic` in one (no autograd graph), unless ``algo.analytic_gradients=false``.
 
 The minibatches are cut from the *global* rollout: the rows of every rank's envs, in the order one
 process would hold them if it stepped all ``W x N`` envs (row ``t * W*N + rank * N + n``). The
@@ -41,11 +42,11 @@ if TYPE_CHECKING:
     import torch
     from torch import Tensor
 
-    from rlgrad import losses, optim, returns
+    from rlgrad import analytic, losses, optim, returns
     from rlgrad.rollout import Rollout
 else:  # composing a config imports this module: torch comes with the first update
     torch, losses, returns = lazy_import("torch"), lazy_import("rlgrad.losses"), lazy_import("rlgrad.returns")
-    optim = lazy_import("rlgrad.optim")
+    optim, analytic = lazy_import("rlgrad.optim"), lazy_import("rlgrad.analytic")
 
 MINIBATCH_STREAM = 3  # the minibatch order's seed stream, apart from rlgrad.build's env and eval streams
 
@@ -74,6 +75,10 @@ class PPOConfig(ActorCriticConfig):
                                    "the zoo's lin_<clip>)", choices=("constant", "linear"))
     clip_range_vf: float | None = key(None, "clip the value prediction to V_old +- clip_range_vf; null: no value "
                                       "clipping")
+    analytic_gradients: bool = key(True, "a feed-forward MLP policy (tanh or relu, Categorical or Gaussian head): "
+                                   "the gradient by the chain rule, without autograd (rlgrad/analytic.py: the "
+                                   "same loss, about half a step's time); false: autograd for every policy",
+                                   example="algo=ppo algo.analytic_gradients=false")
     target_kl: float | None = key(None, "stop the update's epochs at the first minibatch whose approx_kl exceeds "
                                   "1.5 x target_kl (SB3's rule; that step is not taken); null: never")
 
@@ -112,10 +117,20 @@ def check_batch_size(batch_size: int, rollout: int, sequence: int | None = None)
                           f"sequences of {sequence} rows (algo.sequence_length, else algo.n_steps), so it must be a "
                           f"multiple of {sequence}{example}")
     if batch_size < 1 or batch_size > rollout or rollout % batch_size:
-        divisors = [d for d in (32, 64, 128, 256, 512, 1024) if rollout % d == 0 and d <= rollout]
-        example = f" (for example algo.batch_size={divisors[0]})" if divisors else ""
+        example = f" (for example algo.batch_size={suggested_batch_size(rollout)})" if rollout > 0 else ""
         raise ConfigError(f"algo.batch_size={batch_size} is invalid: it must divide the rollout of {rollout} rows "
                           f"(algo.n_steps x env.num_envs x workers){example}")
+
+
+def suggested_batch_size(rollout: int) -> int:
+    """A minibatch size for a rollout of ``rollout`` rows: the divisor nearest SB3's 64 (a quarter
+    of a small rollout), so an epoch is several minibatches.
+
+    >>> suggested_batch_size(2048), suggested_batch_size(64), suggested_batch_size(100), suggested_batch_size(7)
+    (64, 16, 25, 1)
+    """
+    target = 64 if rollout >= 256 else max(1, rollout // 4)
+    return min((d for d in range(1, rollout + 1) if rollout % d == 0), key=lambda d: (abs(d - target), -d))
 
 
 def global_rows(num_steps: int, world_envs: int, rank: int, num_envs: int) -> Tensor:
@@ -185,6 +200,8 @@ class PPO(ActorCritic):
         self.generator = torch.Generator().manual_seed(
             int(np.random.SeedSequence([MINIBATCH_STREAM, seed]).generate_state(1)[0]))
         self.clip = cfg.clip_range
+        # The covered policies' gradients by hand (rlgrad.analytic); None: autograd's.
+        self.analytic = analytic.AnalyticPPO.for_policy(policy) if cfg.analytic_gradients else None
         self._reset_counts()
 
     def _reset_counts(self) -> None:
@@ -263,8 +280,19 @@ class PPO(ActorCritic):
     def _local_minibatches(self, flat: dict[str, Tensor], rows: int, dtype: torch.dtype) -> Iterator[Minibatch]:
         """A single process's minibatches: each epoch's rows gathered once in the permutation's
         order, then cut into contiguous slices (views). The same rows, values and order as the
-        general path's per-minibatch gathers, so the same steps, at a fraction of the indexing."""
+        general path's per-minibatch gathers, so the same steps, at a fraction of the indexing.
+        A minibatch of the whole rollout (the zoo's CartPole) is the rollout as it is, every epoch."""
         cfg = self.cfg
+        if cfg.batch_size == rows:  # one minibatch holds the rollout: an order would change only the rounding
+            valid = flat["valid"]
+            adv = returns.masked_standardize(flat["advantages"], valid) if cfg.normalize_advantages \
+                else flat["advantages"]
+            whole = Minibatch(flat["obs"], flat["actions"], flat["old_log_probs"], flat["old_values"], adv,
+                              flat["targets"], valid.to(dtype) * (1 / valid.sum().clamp_min(1).to(dtype)))
+            for _ in range(cfg.n_epochs):
+                self.epochs += 1
+                yield whole
+            return
         for _ in range(cfg.n_epochs):
             self.epochs += 1
             order = torch.randperm(rows, generator=self.generator)
@@ -274,9 +302,8 @@ class PPO(ActorCritic):
                 valid = epoch["valid"][cut]
                 count = valid.sum().clamp_min(1).to(dtype)
                 adv = epoch["advantages"][cut]
-                if cfg.normalize_advantages:
-                    mean, std = returns.masked_moments(adv, valid)
-                    adv = (adv - mean) / (std + 1e-8)
+                if cfg.normalize_advantages:  # the whole minibatch is local: its own moments
+                    adv = returns.masked_standardize(adv, valid)
                 yield Minibatch(epoch["obs"][cut], epoch["actions"][cut], epoch["old_log_probs"][cut],
                                 epoch["old_values"][cut], adv, epoch["targets"][cut], valid.to(dtype) * (1 / count))
 
@@ -304,6 +331,15 @@ class PPO(ActorCritic):
         return losses.ppo_loss(dist.log_prob(batch.actions), batch.old_log_probs, dist.entropy(), values,
                                batch.old_values, batch.targets, batch.advantages, batch.weights, self.clip,
                                self.cfg.clip_range_vf, self.cfg.value_coef, self.cfg.entropy_coef)
+
+    def analytic_losses(self, batch: Minibatch) -> dict[str, Tensor] | None:
+        """:meth:`losses` with the gradient of ``loss`` already in the parameters' ``.grad``
+        (no graph to backpropagate); None where autograd must do it (an uncovered policy)."""
+        if self.analytic is None or batch.state is not None:
+            return None
+        return self.analytic(batch.obs, batch.actions, batch.old_log_probs, batch.old_values, batch.targets,
+                             batch.advantages, batch.weights, self.clip, self.cfg.clip_range_vf,
+                             self.cfg.value_coef, self.cfg.entropy_coef)
 
     def keep_going(self, shared: dict[str, float]) -> bool:
         target = self.cfg.target_kl

@@ -42,6 +42,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from lock import results_lock  # benchmarks/lock.py, beside this script (standard library only)
+
 ROOT = Path(__file__).resolve().parent.parent
 EVAL_EPISODES = 20
 EVALS = 10
@@ -379,12 +381,12 @@ def main() -> None:
                     run = sb3_run(args.sb3_python, args.env, seed, args.budget, evaluate=True)
                     fresh["sb3_full"].append(run)
                     print(f"SB3 seed {seed}: final {run['final']:.2f} in {run['seconds']:.0f} s", flush=True)
-    saved = merge_results(json.loads(path.read_text()) if path.is_file() else {}, fresh)
-    if not args.replot:
-        args.out.mkdir(parents=True, exist_ok=True)
-        path.write_text(json.dumps(saved, indent=1))
-    plot(saved, args.out)
-    (args.out / "minatar.md").write_text(markdown(saved))
+    with results_lock(args.out):  # another invocation (other seeds) may be merging its runs right now
+        saved = merge_results(json.loads(path.read_text()) if path.is_file() else {}, fresh)
+        if not args.replot:
+            path.write_text(json.dumps(saved, indent=1))
+        plot(saved, args.out)
+        (args.out / "minatar.md").write_text(markdown(saved))
     print(markdown(saved))
 
 

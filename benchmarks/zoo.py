@@ -48,6 +48,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+from lock import results_lock  # noqa: E402  (benchmarks/lock.py, beside this script)
+
 from rlgrad.analysis.plot import draw_mean_band  # noqa: E402
 from rlgrad.analysis.runs import read_eval_curve  # noqa: E402
 from rlgrad.analysis.stats import bootstrap_ci, common_grid, interpolate_curve, iqm, mean_rows  # noqa: E402
@@ -153,6 +155,19 @@ def env_row(env: str, runs: list[dict]) -> dict:
             "seconds": sum(r["seconds"] for r in runs), "sps": statistics.median(r["sps"] for r in runs)}
 
 
+def reference_label(env: str) -> str:
+    """The plot's name for a row's reference figure: the zoo's, or another source's where the
+    row names one (CleanRL's MuJoCo figures).
+
+    >>> ZOO["cartpole"]["zoo_env"], reference_label("cartpole").startswith("zoo ")
+    ('CartPole-v1', True)
+    """
+    source = ZOO[env]["zoo_env"]
+    if source.startswith("CleanRL"):
+        return f"{ALGO.upper()} reference ({source})"
+    return f"zoo {ALGO.upper()} ({source})"
+
+
 def plot(env: str, runs: list[dict], path: Path) -> None:
     from matplotlib.figure import Figure
 
@@ -172,7 +187,7 @@ def plot(env: str, runs: list[dict], path: Path) -> None:
     draw_mean_band(ax, grid, samples, "tab:blue", f"rlgrad {ALGO.upper()}, mean of {len(runs)} seeds",
                    band_label="95% bootstrap CI", linewidth=2, alpha=0.25)
     zoo_mean = ZOO[env]["zoo"][0]
-    ax.axhline(zoo_mean, color="tab:red", linestyle="--", linewidth=1, label=f"zoo {ALGO.upper()} ({ZOO[env]['zoo_env']}): {zoo_mean}")
+    ax.axhline(zoo_mean, color="tab:red", linestyle="--", linewidth=1, label=f"{reference_label(env)}: {zoo_mean}")
     ax.set_title(f"{ZOO[env]['id']}: deterministic evaluation, {EVAL_EPISODES} episodes")
     ax.set_xlabel("env steps")
     ax.set_ylabel("evaluation return")
@@ -243,22 +258,24 @@ def main() -> None:
     machine = f"{os.cpu_count()} CPUs, {platform.machine()}, no GPU used, Python {platform.python_version()}"
     seeds = list(range(args.first_seed, args.first_seed + args.seeds))
     args.out.mkdir(parents=True, exist_ok=True)
-    everything, rows = [], []
+    fresh: dict[str, list[dict]] = {}
     with tempfile.TemporaryDirectory() as scratch:
         for env in args.envs:
-            runs = run_env(env, seeds, args.overrides, Path(scratch), args.long_eval)
+            fresh[env] = run_env(env, seeds, args.overrides, Path(scratch), args.long_eval)
+    everything, rows = [], []
+    path = args.out / f"{stem()}.json"
+    with results_lock(args.out):  # another invocation may be merging its envs or seeds right now
+        for env, runs in fresh.items():
             if args.add_seeds:
-                runs = sorted(saved_runs_on_other_seeds(args.out / f"{stem()}.json", env, seeds) + runs,
-                              key=lambda r: r["seed"])
+                runs = sorted(saved_runs_on_other_seeds(path, env, seeds) + runs, key=lambda r: r["seed"])
             everything += runs
             rows.append(env_row(env, runs))
             plot(env, runs, args.out / f"{stem()}_{env}.png")
             print(f"{env}: mean {rows[-1]['mean']:.1f} ± {rows[-1]['std']:.1f}, IQM {rows[-1]['iqm']:.1f}, worst "
                   f"{rows[-1]['worst']:.1f}; zoo {rows[-1]['zoo_mean']}", flush=True)
-    rows, everything = merge_saved(args.out / f"{stem()}.json", rows, everything)
-    (args.out / f"{stem()}.json").write_text(json.dumps({"machine": machine, "algo": ALGO, "rows": rows,
-                                                         "runs": everything}, indent=1))
-    (args.out / f"{stem()}.md").write_text(markdown(rows, machine))
+        rows, everything = merge_saved(path, rows, everything)
+        path.write_text(json.dumps({"machine": machine, "algo": ALGO, "rows": rows, "runs": everything}, indent=1))
+        (args.out / f"{stem()}.md").write_text(markdown(rows, machine))
     print(markdown(rows, machine))
 
 

@@ -15,6 +15,9 @@ from rlgrad.envs.wrappers import VELOCITY_INDICES
 
 
 def load_script(name: str):
+    """A benchmark script as a module, its directory on the path as when it runs (benchmarks/lock.py)."""
+    if str(ROOT / "benchmarks") not in sys.path:
+        sys.path.append(str(ROOT / "benchmarks"))
     spec = importlib.util.spec_from_file_location(f"bench_{name}", ROOT / "benchmarks" / f"{name}.py")
     module = importlib.util.module_from_spec(spec)
     sys.modules[spec.name] = module  # dataclasses look their module up there

@@ -1,8 +1,8 @@
 """PPO's gradient by the chain rule, for small feed-forward MLP policies: no autograd graph.
 
-A 64-64 policy on a minibatch of 64-256 rows spends most of a gradient step in autograd's
-per-node bookkeeping, not in arithmetic: on a 2-core machine its backward alone costs about
-twice its forward, for a handful of small matrix products. Here the forward runs without a graph
+A 64-64 policy on a minibatch of 64-256 rows spends much of a gradient step in autograd's
+per-node bookkeeping, not in arithmetic: its backward (a handful of small matrix products) costs
+1.2-1.5x its forward on a 2-core machine. Here the forward runs without a graph
 and each parameter's gradient is written straight into its ``.grad`` (a view of the optimizer's
 one buffer, :mod:`rlgrad.optim`), from the closed forms below. The loss is
 :func:`rlgrad.losses.ppo_loss`'s, term for term, and the terms it returns are that function's.

@@ -4,8 +4,9 @@ A 64-64 policy on a minibatch of 64-256 rows spends much of a gradient step in a
 per-node bookkeeping, not in arithmetic: its backward (a handful of small matrix products) costs
 1.2-1.5x its forward on a 2-core machine. Here the forward runs without a graph
 and each parameter's gradient is written straight into its ``.grad`` (a view of the optimizer's
-one buffer, :mod:`rlgrad.optim`), from the closed forms below. The loss is
-:func:`rlgrad.losses.ppo_loss`'s, term for term, and the terms it returns are that function's.
+one buffer, :mod:`rlgrad.optim`), from the closed forms below. The loss and the terms returned are
+:func:`rlgrad.losses.ppo_loss_parts`' (the function autograd's path calls), with the per-row
+intermediates the gradient starts from.
 
 With ``g`` the gradient of the loss with respect to each row's log-probability (the surrogate's
 ``-A * ratio`` where the unclipped term is the one taken, else 0, times the row's weight):
@@ -33,6 +34,7 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor, nn
 
+from rlgrad import losses
 from rlgrad.distributions import HALF_LOG_2PI, CategoricalHead, GaussianHead
 from rlgrad.policies import PolicyNetwork
 
@@ -155,32 +157,12 @@ class AnalyticPPO:
             probs = all_log_probs.exp()
             entropy = -(probs * all_log_probs).sum(-1)
 
-        log_ratio = log_probs - old_log_probs
-        ratio = log_ratio.exp()
-        unclipped = -advantages * ratio
-        clipped = -advantages * ratio.clamp(1.0 - clip_range, 1.0 + clip_range)
-        surrogate = torch.max(unclipped, clipped)
-        predicted, value_mask = values, None
-        if clip_range_vf is not None:
-            change = values - old_values
-            predicted = old_values + change.clamp(-clip_range_vf, clip_range_vf)
-            value_mask = change.abs() <= clip_range_vf
-        error = predicted - targets
-        policy_loss = (surrogate * weights).sum()
-        value_loss = (error * error * weights).sum()
-        mean_entropy = (entropy * weights).sum()
-        terms = {
-            "loss": policy_loss + value_coef * value_loss - entropy_coef * mean_entropy,
-            "policy_loss": policy_loss,
-            "value_loss": value_loss,
-            "entropy": mean_entropy,
-            "approx_kl": (((ratio - 1.0) - log_ratio) * weights).sum(),
-            "clip_fraction": (((ratio - 1.0).abs() > clip_range).to(weights.dtype) * weights).sum(),
-        }
+        terms, parts = losses.ppo_loss_parts(log_probs, old_log_probs, entropy, values, old_values, targets,
+                                             advantages, weights, clip_range, clip_range_vf, value_coef, entropy_coef)
 
         # dL/dlog_prob: the unclipped term carries the gradient where it is the one taken (where
         # the two are equal, the ratio is inside the clip range and both carry the same one).
-        grad_log_probs = torch.where(unclipped >= clipped, unclipped * weights, 0.0)
+        grad_log_probs = torch.where(parts.unclipped >= parts.clipped, parts.unclipped * weights, 0.0)
         if self.gaussian:
             grad_u = grad_log_probs.unsqueeze(-1) * u
             grad_head = grad_u * inv_std
@@ -189,9 +171,9 @@ class AnalyticPPO:
             grad_head = probs * (entropy_coef * weights.unsqueeze(-1) * (all_log_probs + entropy.unsqueeze(-1))
                                  - grad_log_probs.unsqueeze(-1))
             grad_head.scatter_add_(-1, actions.long().unsqueeze(-1), grad_log_probs.unsqueeze(-1))
-        grad_values = (2.0 * value_coef) * error * weights
-        if value_mask is not None:
-            grad_values = grad_values * value_mask
+        grad_values = (-2.0 * value_coef) * parts.residual * weights
+        if clip_range_vf is not None:  # zero where the clip holds the prediction
+            grad_values = grad_values * ((values - old_values).abs() <= clip_range_vf)
 
         torch.mm(grad_head.t(), features, out=self.head.weight.grad)
         torch.sum(grad_head, 0, out=self.head.bias.grad)

@@ -7,6 +7,8 @@ next-step autoreset inserts one reset step per finished episode, which must not 
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import torch
 from torch import Tensor
 
@@ -86,7 +88,21 @@ def explained_variance(values: Tensor, returns: Tensor, mask: Tensor | None = No
     return 1.0 - variance(returns - values) / var_returns
 
 
-def ppo_loss(
+class PPOParts(NamedTuple):
+    """:func:`ppo_loss`'s per-row intermediates, from which :mod:`rlgrad.analytic` writes its
+    gradient by hand without computing them again."""
+
+    unclipped: Tensor  # -A r
+    clipped: Tensor  # -A clip(r, 1 - clip_range, 1 + clip_range)
+    residual: Tensor  # G - V, V clipped around V_old with clip_range_vf
+
+
+def ppo_loss(*args, **kwargs) -> dict[str, Tensor]:
+    """:func:`ppo_loss_parts`' terms (its arguments): the loss the learner backpropagates."""
+    return ppo_loss_parts(*args, **kwargs)[0]
+
+
+def ppo_loss_parts(
     log_probs: Tensor,
     old_log_probs: Tensor,
     entropy: Tensor,
@@ -99,7 +115,7 @@ def ppo_loss(
     clip_range_vf: float | None,
     value_coef: float,
     entropy_coef: float,
-) -> dict[str, Tensor]:
+) -> tuple[dict[str, Tensor], PPOParts]:
     """PPO's clipped surrogate (Schulman et al. 2017, eq. 7) with A2C's critic and entropy terms.
 
     ``ratio = pi(a|s) / pi_old(a|s)``; actor ``max(-A * ratio, -A * clip(ratio, 1 - eps, 1 + eps))``;
@@ -119,19 +135,21 @@ def ppo_loss(
     log_ratio = log_probs - old_log_probs.detach()
     ratio = log_ratio.exp()
     advantages = advantages.detach()
-    surrogate = torch.max(-advantages * ratio, -advantages * ratio.clamp(1.0 - clip_range, 1.0 + clip_range))
+    unclipped, clipped = -advantages * ratio, -advantages * ratio.clamp(1.0 - clip_range, 1.0 + clip_range)
+    surrogate = torch.max(unclipped, clipped)
     policy_loss = (surrogate * weights).sum()
     predicted = values
     if clip_range_vf is not None:
         old = old_values.detach()
         predicted = old + (values - old).clamp(-clip_range_vf, clip_range_vf)
-    value_loss = ((returns.detach() - predicted) ** 2 * weights).sum()
+    residual = returns.detach() - predicted
+    value_loss = (residual ** 2 * weights).sum()
     mean_entropy = (entropy * weights).sum()
     loss = policy_loss + value_coef * value_loss - entropy_coef * mean_entropy
     with torch.no_grad():
         approx_kl = (((ratio - 1.0) - log_ratio) * weights).sum()
         clip_fraction = (((ratio - 1.0).abs() > clip_range).to(weights.dtype) * weights).sum()
-    return {
+    terms = {
         "loss": loss,
         "policy_loss": policy_loss.detach(),
         "value_loss": value_loss.detach(),
@@ -139,3 +157,4 @@ def ppo_loss(
         "approx_kl": approx_kl,
         "clip_fraction": clip_fraction,
     }
+    return terms, PPOParts(unclipped, clipped, residual)

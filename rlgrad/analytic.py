@@ -19,12 +19,12 @@ With ``g`` the gradient of the loss with respect to each row's log-probability (
 - each linear layer ``y = x W^T + b``: ``dW = dy^T x``, ``db = sum(dy)``, ``dx = dy W``; tanh
   ``dy (1 - y^2)``, ReLU ``dy [y > 0]``.
 
-Covered: ``algo=ppo`` with a vector observation (normalized or not), a trunk of linear layers with
-tanh or ReLU, shared or separate actor and critic networks (any ``critic_hidden``, with or
-without ``detach_critic``), a Categorical or Gaussian head (not gSDE), no value squashing. Any
-other policy (CNN, recurrent, gSDE, another activation) goes through autograd; so does every
-policy with ``algo.analytic_gradients=false``. ``tests/test_analytic.py`` checks every covered
-shape against autograd.
+Covered: ``algo=ppo`` with a vector observation (as it is, normalized, or bytes scaled to [0, 1]),
+a trunk of linear layers with tanh or ReLU, shared or separate actor and critic networks (any
+``critic_hidden``, with or without ``detach_critic``), a Categorical or Gaussian head (not gSDE),
+no value squashing. Any other policy (CNN, recurrent, gSDE, another activation) goes through
+autograd; so does every policy with ``algo.analytic_gradients=false``. ``tests/test_analytic.py``
+checks every covered shape against autograd.
 """
 
 from __future__ import annotations
@@ -107,7 +107,7 @@ class AnalyticPPO:
         if not isinstance(policy, PolicyNetwork):  # another module with the policy's interface
             return None
         if (policy.recurrent or policy.encoder is not None or policy.critic_encoder is not None
-                or policy.obs_scale is not None or not policy.has_critic or policy.squash_value
+                or not policy.has_critic or policy.squash_value
                 or type(policy.actor) not in (CategoricalHead, GaussianHead)):
             return None
         trunk, critic = layers_of(policy.trunk), layers_of(policy.critic)

@@ -21,6 +21,7 @@ COVERED = [  # (spaces, overrides): the PPO default and the other shapes the ana
     (DISCRETE, ("model.shared=true", "model.critic_hidden=[]", "model.detach_critic=true")),
     (CONTINUOUS, ("model.normalize_obs=true", "model.log_std_init=-0.5")),
     (CONTINUOUS, ("model.shared=true", "model.activation=relu")),
+    ((gym.spaces.Box(0, 255, (12,), dtype="uint8"), gym.spaces.Discrete(3)), ()),  # flattened frames, as bytes
 ]
 
 
@@ -34,7 +35,10 @@ def policy_for(spaces, *overrides):
 def minibatch(policy, obs_space, rows=48):
     """Rows whose ratios fall on both sides of the clip range, some weights 0 (autoreset rows)."""
     g = torch.Generator().manual_seed(1)
-    obs = torch.randn(rows, obs_space.shape[0], generator=g) * 2
+    if obs_space.dtype == "uint8":  # the policy scales them to [0, 1] itself
+        obs = torch.randint(0, 256, (rows, obs_space.shape[0]), generator=g, dtype=torch.uint8)
+    else:
+        obs = torch.randn(rows, obs_space.shape[0], generator=g) * 2
     if policy.obs_norm is not None:  # statistics away from 0 and 1
         policy.obs_norm.mean.fill_(0.3)
         policy.obs_norm.var.fill_(2.0)

@@ -35,7 +35,7 @@ import torch
 from torch import Tensor, nn
 
 from rlgrad import losses
-from rlgrad.distributions import HALF_LOG_2PI, CategoricalHead, GaussianHead
+from rlgrad.distributions import CategoricalHead, GaussianHead
 from rlgrad.policies import PolicyNetwork
 
 ACTIVATIONS = {nn.Tanh: "tanh", nn.ReLU: "relu"}
@@ -140,36 +140,30 @@ class AnalyticPPO:
         x = policy._observe(obs)
         actor = run_layers(self.trunk, x)
         features = actor[-1]
-        head_out = torch.addmm(self.head.bias, features, self.head.weight.t())
+        dist = policy.actor.forward(features)  # the policy's own distribution: its log-probs and entropy
         critic_trunk = run_layers(self.critic_trunk, x) if self.critic_trunk is not None else None
         critic = run_layers(self.critic, features if critic_trunk is None else critic_trunk[-1])
         values = critic[-1].squeeze(-1)
 
-        if self.gaussian:
-            log_std = policy.actor.log_std
-            inv_std = torch.exp(-log_std)
-            u = (actions - head_out) * inv_std
-            log_probs = (-0.5 * u * u - log_std - HALF_LOG_2PI).sum(-1)
-            entropy = (0.5 + HALF_LOG_2PI + log_std).sum(-1).expand_as(log_probs)
-        else:
-            all_log_probs = torch.log_softmax(head_out, dim=-1)
-            log_probs = all_log_probs.gather(-1, actions.long().unsqueeze(-1)).squeeze(-1)
-            probs = all_log_probs.exp()
-            entropy = -(probs * all_log_probs).sum(-1)
-
-        terms, parts = losses.ppo_loss_parts(log_probs, old_log_probs, entropy, values, old_values, targets,
-                                             advantages, weights, clip_range, clip_range_vf, value_coef, entropy_coef)
+        entropy = dist.entropy()
+        terms, parts = losses.ppo_loss_parts(dist.log_prob(actions), old_log_probs, entropy, values, old_values,
+                                             targets, advantages, weights, clip_range, clip_range_vf, value_coef,
+                                             entropy_coef)
 
         # dL/dlog_prob: the unclipped term carries the gradient where it is the one taken (where
         # the two are equal, the ratio is inside the clip range and both carry the same one).
         grad_log_probs = torch.where(parts.unclipped >= parts.clipped, parts.unclipped * weights, 0.0)
         if self.gaussian:
+            log_std = policy.actor.log_std
+            inv_std = torch.exp(-log_std)
+            u = (actions - dist.mean) * inv_std  # the standardized action DiagGaussian.log_prob reads
             grad_u = grad_log_probs.unsqueeze(-1) * u
             grad_head = grad_u * inv_std
             log_std.grad.copy_((grad_u * u).sum(0) - grad_log_probs.sum() - entropy_coef * weights.sum())
         else:
-            grad_head = probs * (entropy_coef * weights.unsqueeze(-1) * (all_log_probs + entropy.unsqueeze(-1))
-                                 - grad_log_probs.unsqueeze(-1))
+            all_log_probs = dist.log_probs  # log_softmax, kept by the distribution
+            grad_head = all_log_probs.exp() * (entropy_coef * weights.unsqueeze(-1)
+                                               * (all_log_probs + entropy.unsqueeze(-1)) - grad_log_probs.unsqueeze(-1))
             grad_head.scatter_add_(-1, actions.long().unsqueeze(-1), grad_log_probs.unsqueeze(-1))
         grad_values = (-2.0 * value_coef) * parts.residual * weights
         if clip_range_vf is not None:  # zero where the clip holds the prediction

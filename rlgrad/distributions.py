@@ -18,7 +18,7 @@ from torch.nn import functional as F
 
 from rlgrad.errors import ConfigError
 
-HALF_LOG_2PI = 0.5 * math.log(2 * math.pi)
+_HALF_LOG_2PI = 0.5 * math.log(2 * math.pi)
 
 
 class Categorical:
@@ -68,10 +68,10 @@ class DiagGaussian:
 
     def log_prob(self, actions: Tensor) -> Tensor:
         z = (actions - self.mean) * torch.exp(-self.log_std)
-        return (-0.5 * z * z - self.log_std - HALF_LOG_2PI).sum(-1)
+        return (-0.5 * z * z - self.log_std - _HALF_LOG_2PI).sum(-1)
 
     def entropy(self) -> Tensor:
-        return (0.5 + HALF_LOG_2PI + self.log_std).sum(-1)
+        return (0.5 + _HALF_LOG_2PI + self.log_std).sum(-1)
 
 
 class StateDependentGaussian(DiagGaussian):

@@ -31,6 +31,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
 import torch
 from torch import Tensor, nn
 
@@ -39,6 +40,16 @@ from rlgrad.distributions import CategoricalHead, GaussianHead
 from rlgrad.policies import PolicyNetwork
 
 ACTIVATIONS = {nn.Tanh: "tanh", nn.ReLU: "relu"}
+
+
+def tanh_(y: Tensor) -> Tensor:
+    """``y.tanh_()``, by numpy's vectorized tanh on the same memory: torch's CPU tanh takes 4-8x
+    as long on a 256 x 64 batch (x86-64 with AVX-512), the largest cost of a CartPole step after
+    the matrix products. Agrees with torch's to float32 rounding (tests/test_analytic.py)."""
+    if y.device.type != "cpu":
+        return y.tanh_()
+    np.tanh(y.numpy(), out=y.numpy())
+    return y
 
 
 @dataclass
@@ -68,11 +79,20 @@ def run_layers(layers: list[Layer], x: Tensor) -> list[Tensor]:
     for layer in layers:
         y = torch.addmm(layer.linear.bias, outputs[-1], layer.linear.weight.t())  # F.linear's own call
         if layer.activation == "tanh":
-            y = y.tanh_()
+            y = tanh_(y)
         elif layer.activation == "relu":
             y = y.relu_()
         outputs.append(y)
     return outputs
+
+
+def weight_grad_into(out: Tensor, grad: Tensor, x: Tensor) -> None:
+    """``out = grad^T x``, a linear layer's weight gradient. For a narrow input (CartPole's 4
+    features) ``(x^T grad)^T`` is the faster product: MKL takes 3x as long over ``grad^T`` there."""
+    if x.shape[1] <= 16 < grad.shape[1]:
+        out.copy_(torch.mm(x.t(), grad).t())
+    else:
+        torch.mm(grad.t(), x, out=out)
 
 
 def backprop_layers(layers: list[Layer], outputs: list[Tensor], grad: Tensor, need_input: bool) -> Tensor:
@@ -85,7 +105,7 @@ def backprop_layers(layers: list[Layer], outputs: list[Tensor], grad: Tensor, ne
             grad = torch.ops.aten.tanh_backward(grad, y)
         elif layer.activation == "relu":
             grad = torch.ops.aten.threshold_backward(grad, y, 0.0)
-        torch.mm(grad.t(), x, out=layer.linear.weight.grad)
+        weight_grad_into(layer.linear.weight.grad, grad, x)
         torch.sum(grad, 0, out=layer.linear.bias.grad)
         if i > 0 or need_input:
             grad = grad @ layer.linear.weight

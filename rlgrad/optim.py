@@ -9,9 +9,9 @@ Two reasons for a class of our own:
   (backward accumulates into it in place), so the norm, the clipping, the exchange between workers
   and the optimizer's moving averages are a handful of operations on one vector.
 
-The update is ``torch.optim``'s, element for element (``_multi_tensor_adam`` / ``_rmsprop``: the
-same operations in the same order), and ``tests/test_layout.py`` checks it against ``torch.optim``
-bit for bit. ``state_dict()`` has torch's layout, so a checkpoint loads into either. The state is
+The update is ``torch.optim``'s, element for element (Adam: ``fused=True``'s kernel, one pass over
+the parameters; RMSprop: ``_multi_tensor_rmsprop``'s operations in the same order), and
+``tests/test_layout.py`` checks it against ``torch.optim`` bit for bit. ``state_dict()`` has torch's layout, so a checkpoint loads into either. The state is
 made at once (zeros, step 0: what the first lazy step of ``torch.optim`` makes), so a Hogwild run
 can move it to shared memory before any step; a worker given such ``state`` (per-parameter
 tensors) steps them with torch's functional foreach kernels instead.
@@ -73,7 +73,9 @@ class Optimizer:
             self.scratch_views = _views(self.scratch, self.params)
             views = {name: _views(buffer, self.params) for name, buffer in self.flat.items()}
             self.flat_views = views
-            state = [{"step": torch.zeros((), dtype=torch.float32), **{name: views[name][i] for name in views}}
+            # The parameters' step counts as views of one vector: one add per step, not one per parameter.
+            self.step_counts = torch.zeros(len(self.params), dtype=torch.float32)
+            state = [{"step": self.step_counts[i], **{name: views[name][i] for name in views}}
                      for i in range(len(self.params))]
         if len(state) != len(self.params):
             raise ValueError(f"{len(state)} state entries for {len(self.params)} parameters")
@@ -106,7 +108,7 @@ class Optimizer:
         if self.flat is None:
             self._step_shared()
             return
-        torch._foreach_add_(self.steps, 1.0)
+        self.step_counts.add_(1.0)
         g = self.grad
         if self.kind == "rmsprop":
             square_avg = self.flat["square_avg"]
@@ -115,12 +117,10 @@ class Optimizer:
             torch._foreach_addcdiv_(self.params, self.grad_views, self.scratch_views, value=-self.lr)
             return
         beta1, beta2 = self.hyper["betas"]
-        self.flat["exp_avg"].lerp_(g, 1 - beta1)
-        self.flat["exp_avg_sq"].mul_(beta2).addcmul_(g, g, value=1 - beta2)
-        step = float(self.steps[0])
-        step_size = (self.lr / (1 - beta1 ** step)) * -1
-        torch.sqrt(self.flat["exp_avg_sq"], out=self.scratch).div_((1 - beta2 ** step) ** 0.5).add_(self.hyper["eps"])
-        torch._foreach_addcdiv_(self.params, self.flat_views["exp_avg"], self.scratch_views, value=step_size)
+        # torch.optim.Adam(fused=True)'s kernel: one pass over the parameters, not seven.
+        torch._fused_adam_(self.params, self.grad_views, self.flat_views["exp_avg"], self.flat_views["exp_avg_sq"],
+                           [], self.steps, amsgrad=False, lr=self.lr, beta1=beta1, beta2=beta2, weight_decay=0.0,
+                           eps=self.hyper["eps"], maximize=False)
 
     def _step_shared(self) -> None:
         """Per-parameter state (a Hogwild run's shared tensors): torch's functional foreach kernels."""

@@ -121,7 +121,9 @@ def test_the_optimizer_is_torch_optim_bit_for_bit(kind, shared):
     ours_opt = Optimizer(ours, kind, lr=1e-2, state=state)
     torch_cls = torch.optim.Adam if kind == "adam" else torch.optim.RMSprop
     extra = {} if kind == "adam" else {"alpha": 0.99, "eps": 1e-5}
-    theirs_opt = torch_cls(theirs, lr=1e-2, foreach=True, **extra)
+    # Adam on its own flat state runs torch's fused kernel; a Hogwild worker's, the foreach one.
+    extra["fused" if kind == "adam" and not shared else "foreach"] = True
+    theirs_opt = torch_cls(theirs, lr=1e-2, **extra)
     for _ in range(6):
         ours_opt.zero_grad()
         for view, p in zip(ours_opt.grad_views, theirs, strict=True):
@@ -135,7 +137,7 @@ def test_the_optimizer_is_torch_optim_bit_for_bit(kind, shared):
             assert torch.equal(a, b)
     # The state dicts are interchangeable with torch.optim's.
     saved = ours_opt.state_dict()
-    fresh = torch_cls(theirs, lr=1e-2, foreach=True, **extra)
+    fresh = torch_cls(theirs, lr=1e-2, **extra)
     fresh.load_state_dict(saved)
     back = Optimizer([torch.nn.Parameter(p.detach().clone()) for p in ours], kind, lr=5.0)
     back.load_state_dict(theirs_opt.state_dict())

@@ -13,10 +13,17 @@ from rlgrad.errors import ConfigError
 _VECTORIZATION_MODES = {"sync": "sync", "async": "async", "vector": "vector_entry_point"}
 
 
+# envpool steps its envs on threads of its own: with fewer envs than this, handing each step over
+# and back costs more than the step (one HalfCheetah-v5 env: about 230 µs a step through envpool
+# against 75 through gymnasium's sync; two envs about even; four, envpool 80 against 100).
+ENVPOOL_MIN_ENVS = 4
+
+
 def resolve_vectorization(cfg: EnvConfig) -> str:
     """The backend ``env.vectorization=auto`` stands for with this env, fastest first: the env's own
     numpy-vectorized implementation where it has one (CartPole's beats envpool), else envpool where
-    it is installed, has the env and takes every ``env.kwargs``, else sync. Other values are kept.
+    it is installed, has the env, takes every ``env.kwargs`` and steps at least
+    ``ENVPOOL_MIN_ENVS`` envs, else sync. Other values are kept.
 
     Cheap: envpool is imported (once) only when the env is one of gymnasium's own without a
     numpy-vectorized implementation, or an ALE game under ``env=atari``.
@@ -30,6 +37,8 @@ def resolve_vectorization(cfg: EnvConfig) -> str:
         return "envpool" if envpool_backend.can_step_atari(cfg) else "sync"
     if spec.vector_entry_point is not None:
         return "vector"
+    if cfg.num_envs < ENVPOOL_MIN_ENVS:
+        return "sync"
     return "envpool" if envpool_backend.can_step(cfg, spec) else "sync"
 
 

@@ -31,25 +31,14 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import numpy as np
 import torch
 from torch import Tensor, nn
 
 from rlgrad import losses
 from rlgrad.distributions import CategoricalHead, GaussianHead
-from rlgrad.policies import PolicyNetwork
+from rlgrad.policies import PolicyNetwork, tanh_
 
 ACTIVATIONS = {nn.Tanh: "tanh", nn.ReLU: "relu"}
-
-
-def tanh_(y: Tensor) -> Tensor:
-    """``y.tanh_()``, by numpy's vectorized tanh on the same memory: torch's CPU tanh takes 4-8x
-    as long on a 256 x 64 batch (x86-64 with AVX-512), the largest cost of a CartPole step after
-    the matrix products. Agrees with torch's to float32 rounding (tests/test_analytic.py)."""
-    if y.device.type != "cpu":
-        return y.tanh_()
-    np.tanh(y.numpy(), out=y.numpy())
-    return y
 
 
 @dataclass
@@ -181,10 +170,13 @@ class AnalyticPPO:
             grad_head = grad_u * inv_std
             log_std.grad.copy_((grad_u * u).sum(0) - grad_log_probs.sum() - entropy_coef * weights.sum())
         else:
-            all_log_probs = dist.log_probs  # log_softmax, kept by the distribution
-            grad_head = all_log_probs.exp() * (entropy_coef * weights.unsqueeze(-1)
-                                               * (all_log_probs + entropy.unsqueeze(-1)) - grad_log_probs.unsqueeze(-1))
-            grad_head.scatter_add_(-1, actions.long().unsqueeze(-1), grad_log_probs.unsqueeze(-1))
+            grad_rows = grad_log_probs.unsqueeze(-1)
+            if entropy_coef:  # log_softmax and its exp, kept by the distribution
+                grad_head = dist.probs * (entropy_coef * weights.unsqueeze(-1)
+                                          * (dist.log_probs + entropy.unsqueeze(-1)) - grad_rows)
+            else:  # no entropy bonus (the zoo's CartPole): its term is 0
+                grad_head = dist.probs * -grad_rows
+            grad_head.scatter_add_(-1, actions.long().unsqueeze(-1), grad_rows)
         grad_values = (-2.0 * value_coef) * parts.residual * weights
         if clip_range_vf is not None:  # zero where the clip holds the prediction
             grad_values = grad_values * ((values - old_values).abs() <= clip_range_vf)

@@ -25,6 +25,7 @@ class Categorical:
     def __init__(self, logits: Tensor):
         self.logits = logits
         self._log_probs: Tensor | None = None  # made when first asked for: acting needs none
+        self._probs: Tensor | None = None
 
     @property
     def log_probs(self) -> Tensor:
@@ -35,7 +36,9 @@ class Categorical:
 
     @property
     def probs(self) -> Tensor:
-        return self.log_probs.exp()
+        if self._probs is None:  # the entropy and the gradient by hand both read it
+            self._probs = self.log_probs.exp()
+        return self._probs
 
     def sample(self, generator: torch.Generator | None = None) -> Tensor:
         # Exponential-race sampling: argmax(p_i / E_i) with E_i ~ Exp(1) is distributed as p (a
@@ -51,7 +54,7 @@ class Categorical:
         return self.log_probs.gather(-1, actions.long().unsqueeze(-1)).squeeze(-1)
 
     def entropy(self) -> Tensor:
-        return -(self.log_probs.exp() * self.log_probs).sum(-1)
+        return -(self.probs * self.log_probs).sum(-1)
 
 
 class DiagGaussian:

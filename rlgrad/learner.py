@@ -106,7 +106,8 @@ class Learner:
                 terms = algorithm.losses(minibatch)
                 terms["loss"].backward()
             loss = terms.pop("loss")
-            shared_names = [name for name in algorithm.shared_terms if name in terms]
+            # Terms a decision needs from every rank (PPO's approx_kl); one process's are the world's as they are.
+            shared_names = [name for name in algorithm.shared_terms if name in terms] if self.workers > 1 else []
             # The batch's steps, episodes and moments cross with the first step's gradients only.
             first = evaluated == 0
             extra = [*(packed if first else []), *([torch.tensor([float(terms[n]) for n in shared_names],
@@ -121,6 +122,8 @@ class Learner:
             grad_norm = self.optimizer.clip_grad_norm(self.max_norm)
             values = {"loss": float(loss.detach()), **{k: float(v) for k, v in terms.items()},
                       "grad_norm": float(grad_norm)}
+            if self.workers == 1:
+                shared = {name: values[name] for name in algorithm.shared_terms if name in values}
             check_finite(values, where)
             evaluated += 1
             for name, value in values.items():

@@ -25,6 +25,7 @@ import math
 from typing import cast
 
 import gymnasium as gym
+import numpy as np
 import torch
 from torch import Tensor, nn
 from torch.nn import functional as F
@@ -46,6 +47,17 @@ ACTIVATIONS = {
 }
 
 
+def tanh_(y: Tensor) -> Tensor:
+    """``y.tanh_()``, on the CPU by numpy's vectorized tanh on the same memory: torch's CPU tanh
+    takes 4-8x as long on a 256 x 64 batch (x86-64 with AVX-512), the largest cost of a CartPole
+    PPO step after the matrix products. Agrees with torch's to float32 rounding. Only for a tensor
+    no gradient flows through (``tests/test_analytic.py`` checks the gradient by hand that uses it)."""
+    if y.device.type != "cpu" or y.requires_grad:
+        return y.tanh_()
+    np.tanh(y.numpy(), out=y.numpy())
+    return y
+
+
 # The activations' functions, for run_mlp.
 FUNCTIONS = {nn.Tanh: torch.tanh, nn.ReLU: torch.relu, nn.LeakyReLU: F.leaky_relu, nn.ELU: F.elu, nn.GELU: F.gelu}
 
@@ -53,8 +65,14 @@ FUNCTIONS = {nn.Tanh: torch.tanh, nn.ReLU: torch.relu, nn.LeakyReLU: F.leaky_rel
 def run_mlp(layers: nn.Sequential, x: Tensor) -> Tensor:
     """``layers(x)`` without nn.Module's per-call machinery (a few µs a layer, paid at every env
     step of the rollout): the same parameters, the same arithmetic."""
+    fresh = False  # x is a linear layer's own output, which a tanh may overwrite
     for layer in layers:
-        x = F.linear(x, layer.weight, layer.bias) if isinstance(layer, nn.Linear) else FUNCTIONS[type(layer)](x)
+        if isinstance(layer, nn.Linear):
+            x, fresh = F.linear(x, layer.weight, layer.bias), True
+        elif fresh and type(layer) is nn.Tanh and not x.requires_grad:  # acting, evaluating: no graph
+            x, fresh = tanh_(x), False
+        else:
+            x, fresh = FUNCTIONS[type(layer)](x), False
     return x
 
 

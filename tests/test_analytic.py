@@ -63,17 +63,17 @@ def autograd_terms(policy, optimizer, b, clip_vf, entropy_coef):
 
 
 @pytest.mark.parametrize("spaces,overrides", COVERED)
-@pytest.mark.parametrize("clip_vf", [None, 0.1])
-def test_the_hand_written_gradient_is_autograds(spaces, overrides, clip_vf):
+@pytest.mark.parametrize("clip_vf,entropy_coef", [(None, 0.05), (0.1, 0.05), (None, 0.0)])  # 0.0: its own branch
+def test_the_hand_written_gradient_is_autograds(spaces, overrides, clip_vf, entropy_coef):
     policy, optimizer = policy_for(spaces, *overrides)
     analytic = AnalyticPPO.for_policy(policy)
     assert analytic is not None
     b = minibatch(policy, spaces[0])
-    expected, expected_grad = autograd_terms(policy, optimizer, b, clip_vf, 0.05)
+    expected, expected_grad = autograd_terms(policy, optimizer, b, clip_vf, entropy_coef)
     assert 0.0 < float(expected["clip_fraction"]) < 1.0  # both branches of the surrogate are exercised
     optimizer.grad.fill_(123.0)  # overwritten, not added to
     got = analytic(b["obs"], b["actions"], b["old_log_probs"], b["old_values"], b["targets"], b["advantages"],
-                   b["weights"], 0.2, clip_vf, 0.5, 0.05)
+                   b["weights"], 0.2, clip_vf, 0.5, entropy_coef)
     for name, value in expected.items():  # the same forward, the same terms
         torch.testing.assert_close(got[name], value, rtol=1e-6, atol=1e-7, msg=name)
     assert expected_grad.abs().min() < expected_grad.abs().max()  # a real gradient

@@ -94,6 +94,7 @@ def backprop_layers(layers: list[Layer], outputs: list[Tensor], grad: Tensor, ne
             grad = torch.ops.aten.tanh_backward(grad, y)
         elif layer.activation == "relu":
             grad = torch.ops.aten.threshold_backward(grad, y, 0.0)
+        assert layer.linear.weight.grad is not None  # the optimizer's view, attached before the step
         weight_grad_into(layer.linear.weight.grad, grad, x)
         torch.sum(grad, 0, out=layer.linear.bias.grad)
         if i > 0 or need_input:

@@ -82,10 +82,11 @@ docs: setup ## the documentation site: the generated pages, then mkdocs build --
 	# Material prints a notice about MkDocs 2 at every build: not ours to act on, so it is muted.
 	NO_MKDOCS_2_WARNING=1 $(BIN)/mkdocs build --strict
 
-bench: setup ## time-to-solve, parallel scaling and start-up benchmarks (minutes)
+bench: setup ## time-to-solve, parallel scaling, start-up and PPO step-cost benchmarks (minutes)
 	$(BIN)/python benchmarks/time_to_solve.py
 	$(BIN)/python benchmarks/scaling.py
 	$(BIN)/python benchmarks/startup.py
+	$(BIN)/python benchmarks/step_cost.py
 
 # make bench-zoo ZOO_ALGO=ppo: the PPO presets vs the zoo's PPO table (benchmarks/results/zoo_ppo.md).
 ZOO_ALGO ?= a2c

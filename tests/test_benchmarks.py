@@ -9,6 +9,7 @@ import subprocess
 import sys
 
 import pytest
+import torch
 
 from conftest import ROOT, compose_config
 from rlgrad.envs.wrappers import VELOCITY_INDICES
@@ -182,3 +183,17 @@ def test_the_minatar_sb3_side_runs_the_ppo_presets_settings_and_network():
     assert cfg.model.shared and list(cfg.model.hidden) == [] and list(cfg.model.critic_hidden) == []
     assert algo.normalize_advantages and not algo.normalize_reward and not cfg.model.normalize_obs
     assert algo.clip_range_vf is None and algo.target_kl is None and algo.optimizer_eps == 1e-5
+
+
+
+@pytest.mark.parametrize("shape", list(load_script("step_cost").SHAPES))
+def test_the_step_cost_benchmark_times_the_same_step_both_ways(shape):
+    # Its two steppers take the same step from the same policy: what it times is one step, two ways.
+    step_cost = load_script("step_cost")
+    grads = []
+    for by_hand in (False, True):
+        step, optimizer = step_cost.stepper(*step_cost.SHAPES[shape], by_hand=by_hand)
+        step()
+        grads.append(optimizer.grad.clone())  # the clipped gradient the step took
+    assert grads[0].abs().max() > 0
+    torch.testing.assert_close(grads[1], grads[0], rtol=1e-5, atol=1e-7)

@@ -11,10 +11,11 @@ Two reasons for a class of our own:
 
 The update is ``torch.optim``'s, element for element (Adam: ``fused=True``'s kernel, one pass over
 the parameters; RMSprop: ``_multi_tensor_rmsprop``'s operations in the same order), and
-``tests/test_layout.py`` checks it against ``torch.optim`` bit for bit. ``state_dict()`` has torch's layout, so a checkpoint loads into either. The state is
-made at once (zeros, step 0: what the first lazy step of ``torch.optim`` makes), so a Hogwild run
-can move it to shared memory before any step; a worker given such ``state`` (per-parameter
-tensors) steps them with torch's functional foreach kernels instead.
+``tests/test_layout.py`` checks it against ``torch.optim`` bit for bit. ``state_dict()`` has
+torch's layout, so a checkpoint loads into either. The state is made at once (zeros, step 0:
+what the first lazy step of ``torch.optim`` makes), so a Hogwild run can move it to shared memory
+before any step; a worker given such ``state`` (per-parameter tensors) steps them with torch's
+functional foreach kernels instead.
 """
 
 from __future__ import annotations

@@ -52,7 +52,7 @@ def tanh_(y: Tensor) -> Tensor:
     takes 4-8x as long on a 256 x 64 batch (x86-64 with AVX-512), the largest cost of a CartPole
     PPO step after the matrix products. Agrees with torch's to float32 rounding. Only for a tensor
     no gradient flows through (``tests/test_analytic.py`` checks the gradient by hand that uses it)."""
-    if y.device.type != "cpu" or y.requires_grad:
+    if y.device.type != "cpu" or y.requires_grad or y.dtype not in (torch.float32, torch.float64):
         return y.tanh_()
     np.tanh(y.numpy(), out=y.numpy())
     return y

@@ -237,9 +237,10 @@ def printed_command(stderr: str) -> list[str]:
     return command[1:]
 
 
-# env=acrobot picks envpool, whose C++ envs cannot be saved: the command must say how to go on anyway.
-ENVPOOL_RUN = ("env=acrobot", "experiment=smoke", "progress=none", "total_steps=400", "eval.every_steps=0",
-               "eval.episodes=1", "checkpoint.every_steps=0", "log_every_steps=100")
+# A run on envpool, whose C++ envs cannot be saved: the command must say how to go on anyway (named:
+# the smoke experiment's 2 envs are too few for env.vectorization=auto to pick it).
+ENVPOOL_RUN = ("env=acrobot", "env.vectorization=envpool", "experiment=smoke", "progress=none", "total_steps=400",
+               "eval.every_steps=0", "eval.episodes=1", "checkpoint.every_steps=0", "log_every_steps=100")
 
 
 def test_the_command_printed_after_sigterm_of_an_envpool_run_works_as_printed(tmp_path, capsys, monkeypatch):

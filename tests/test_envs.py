@@ -227,7 +227,7 @@ def test_auto_picks_the_fastest_backend_the_env_has(monkeypatch):
     if envpool_backend.installed():
         assert resolve_vectorization(env_cfg("Acrobot-v1")) == "envpool"
         assert resolve_vectorization(env_cfg("Pendulum-v1")) == "envpool"
-        # too few envs for envpool's threads to pay: one or two MuJoCo envs step faster in sync
+        # too few envs for envpool's threads to pay: one or two envs step faster in sync
         assert resolve_vectorization(env_cfg("Pendulum-v1", num_envs=2)) == "sync"
         assert resolve_vectorization(env_cfg("Pendulum-v1", num_envs=4)) == "envpool"
         # gymnasium-only kwargs keep it on gymnasium

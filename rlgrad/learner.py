@@ -117,13 +117,14 @@ class Learner:
             if first:
                 stats = exchanged
                 summed_moments = summed[:moments_size] if packed and summed is not None else None
-            shared = {} if summed is None else dict(zip(
-                shared_names, (summed[moments_size if first else 0:] / self.world.size).tolist(), strict=True))
             grad_norm = self.optimizer.clip_grad_norm(self.max_norm)
             values = {"loss": float(loss.detach()), **{k: float(v) for k, v in terms.items()},
                       "grad_norm": float(grad_norm)}
             if self.workers == 1:
                 shared = {name: values[name] for name in algorithm.shared_terms if name in values}
+            else:
+                shared = {} if summed is None else dict(zip(
+                    shared_names, (summed[moments_size if first else 0:] / self.world.size).tolist(), strict=True))
             check_finite(values, where)
             evaluated += 1
             for name, value in values.items():

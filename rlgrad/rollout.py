@@ -33,6 +33,7 @@ from torch import Tensor
 
 from rlgrad.encoders import as_observation, stored_dtype
 from rlgrad.envs.actions import EnvActions
+from rlgrad.numpy_actor import NumpyActor
 from rlgrad.policies import PolicyNetwork
 
 
@@ -204,6 +205,7 @@ class Collector:
         with torch.inference_mode():
             # gSDE draws its noise weights at each rollout's start (and every sde_sample_freq steps); None otherwise.
             exploration = self.policy.exploration_noise(N)
+            fast = None if self.state is not None else NumpyActor.for_policy(self.policy)  # None: torch acts
             every = self.policy.sde_sample_freq  # > 0: new noise every that many steps (SB3's sde_sample_freq)
             for t in range(T):
                 if every > 0 and t > 0 and t % every == 0:
@@ -214,7 +216,7 @@ class Collector:
                     actions[t], self.state = self.policy.act_with_state(
                         obs[t], self.state, torch.from_numpy(starts[t]).to(self.device), exploration=exploration)
                 else:
-                    actions[t] = self.policy.act(obs[t], exploration=exploration)
+                    actions[t] = self.policy.act(obs[t], exploration=exploration) if fast is None else fast.act(obs[t])
                 reward, terminated[t], done[t], lost = self._env_step(actions[t], obs_out=obs[t + 1])
                 valid[t] = ~self.reset_pending
                 starts[t + 1] = ~valid[t]  # an autoreset row returns the new episode's first observation
@@ -273,8 +275,9 @@ class Collector:
         obs_steps, action_steps, reward_steps, active_steps = [], [], [], []
         with torch.inference_mode():
             exploration = self.policy.exploration_noise(self.num_envs)  # gSDE: held for the episode
+            fast = NumpyActor.for_policy(self.policy)  # None: torch acts
             while active.any():
-                actions = self.policy.act(self.obs, exploration=exploration)
+                actions = self.policy.act(self.obs, exploration=exploration) if fast is None else fast.act(self.obs)
                 obs_steps.append(self.obs)
                 action_steps.append(actions)
                 active_steps.append(active.copy())

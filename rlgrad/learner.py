@@ -118,7 +118,8 @@ class Learner:
                 stats = exchanged
                 summed_moments = summed[:moments_size] if packed and summed is not None else None
             grad_norm = self.optimizer.clip_grad_norm(self.max_norm)
-            values = {"loss": float(loss.detach()), **{k: float(v) for k, v in terms.items()},
+            values = {"loss": float(loss.detach() if isinstance(loss, torch.Tensor) else loss),  # by hand: a number
+                      **{k: float(v) for k, v in terms.items()},
                       "grad_norm": float(grad_norm)}
             if self.workers == 1:
                 shared = {name: values[name] for name in algorithm.shared_terms if name in values}

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 from typing import TypedDict
 
+import numpy as np
 import torch
 from torch import Tensor
 from torch.optim import adam, rmsprop
@@ -96,13 +97,21 @@ class Optimizer:
         self.grad.zero_()
         self.attach_grads()
 
-    def clip_grad_norm(self, max_norm: float) -> Tensor:
+    def clip_grad_norm(self, max_norm: float) -> float:
         """Scale the gradient down to ``max_norm`` when it is longer (``math.inf``: never); returns
-        its norm before clipping, as ``torch.nn.utils.clip_grad_norm_`` does."""
-        norm = torch.linalg.vector_norm(self.grad)
+        its norm before clipping, as ``torch.nn.utils.clip_grad_norm_`` does (its factor
+        ``max_norm / (norm + 1e-6)``, capped at 1)."""
+        if self.grad.device.type == "cpu":  # numpy on the buffer's memory: 2 calls, not torch's 5
+            flat = self.grad.numpy()
+            norm = float(np.sqrt(np.dot(flat, flat)))
+            factor = max_norm / (norm + 1e-6)
+            if factor < 1.0:
+                flat *= np.float32(factor) if flat.dtype == np.float32 else factor
+            return norm
+        norm_tensor = torch.linalg.vector_norm(self.grad)
         if max_norm != float("inf"):
-            self.grad.mul_(torch.clamp(max_norm / (norm + 1e-6), max=1.0))
-        return norm
+            self.grad.mul_(torch.clamp(max_norm / (norm_tensor + 1e-6), max=1.0))
+        return float(norm_tensor)
 
     @torch.no_grad()
     def step(self) -> None:

@@ -75,7 +75,7 @@ def test_the_hand_written_gradient_is_autograds(spaces, overrides, clip_vf, entr
     got = analytic(b["obs"], b["actions"], b["old_log_probs"], b["old_values"], b["targets"], b["advantages"],
                    b["weights"], 0.2, clip_vf, 0.5, entropy_coef)
     for name, value in expected.items():  # the same forward, the same terms
-        torch.testing.assert_close(got[name], value, rtol=1e-6, atol=1e-7, msg=name)
+        torch.testing.assert_close(torch.tensor(got[name]), value, rtol=1e-6, atol=1e-7, msg=name)
     assert expected_grad.abs().min() < expected_grad.abs().max()  # a real gradient
     torch.testing.assert_close(optimizer.grad, expected_grad, rtol=1e-5, atol=1e-7)
     for p in policy.parameters():  # still the optimizer's views: the step reads what was written

@@ -156,7 +156,7 @@ def test_backward_accumulates_into_the_one_gradient_buffer_and_clipping_scales_i
     expected = torch.cat([g.flatten() for g in torch.autograd.grad(layer(x).pow(2).sum(), list(layer.parameters()))])
     torch.testing.assert_close(optimizer.grad, expected)
     norm = optimizer.clip_grad_norm(0.5)
-    torch.testing.assert_close(norm, expected.norm())
+    assert norm == pytest.approx(float(expected.norm()), rel=1e-6)
     torch.testing.assert_close(optimizer.grad.norm(), torch.tensor(0.5), rtol=1e-5, atol=0)
     assert optimizer.clip_grad_norm(float("inf")) == pytest.approx(0.5, rel=1e-5)  # inf: measured, not clipped
 

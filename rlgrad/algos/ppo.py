@@ -332,7 +332,7 @@ class PPO(ActorCritic):
                                batch.old_values, batch.targets, batch.advantages, batch.weights, self.clip,
                                self.cfg.clip_range_vf, self.cfg.value_coef, self.cfg.entropy_coef)
 
-    def analytic_losses(self, batch: Minibatch) -> dict[str, Tensor] | None:
+    def analytic_losses(self, batch: Minibatch) -> dict[str, float] | None:
         """:meth:`losses` with the gradient of ``loss`` already in the parameters' ``.grad``
         (no graph to backpropagate); None where autograd must do it (an uncovered policy)."""
         if self.analytic is None or batch.state is not None:

@@ -77,7 +77,7 @@ class PPOConfig(ActorCriticConfig):
                                       "clipping")
     analytic_gradients: bool = key(True, "a feed-forward MLP policy (tanh or relu, Categorical or Gaussian head): "
                                    "the gradient by the chain rule, without autograd (rlgrad/analytic.py: the "
-                                   "same loss, a quarter to a third less time per step); false: autograd for every policy",
+                                   "same loss, 30-50 % less time per step on the CPU); false: autograd for every policy",
                                    example="algo=ppo algo.analytic_gradients=false")
     target_kl: float | None = key(None, "stop the update's epochs at the first minibatch whose approx_kl exceeds "
                                   "1.5 x target_kl (SB3's rule; that step is not taken); null: never")

@@ -165,11 +165,14 @@ class ConvEncoder(nn.Module):
 
     def forward(self, obs: Tensor) -> Tensor:
         lead = obs.shape[:obs.dim() - self.frame_rank]
-        x = obs.reshape([-1] + list(obs.shape[obs.dim() - self.frame_rank:])).float() * self.scale
+        x = obs.reshape([-1] + list(obs.shape[obs.dim() - self.frame_rank:]))
         if self.layout == "hwc":
             x = x.permute(0, 3, 1, 2)
         elif self.layout == "hw":
             x = x.unsqueeze(1)
+        # Channels first in memory too, copied as bytes: on the CPU, conv2d on the permuted view
+        # (channels-last strides) took 1.8x as long on MinAtar's frames.
+        x = x.contiguous().float() * self.scale
         x = self.convs(x).flatten(1)
         return F.relu(self.linear(x)).reshape(list(lead) + [self.features])
 

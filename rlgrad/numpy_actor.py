@@ -11,6 +11,10 @@ current for as long as the tensors keep their storage: the collector makes one p
 does the same arithmetic as the torch path, to float32 rounding, and draws its noise from the
 same torch generator with the same calls, so a run's random streams are unchanged.
 
+numpy's matrix products run in its OpenBLAS, which takes a second thread for products of more than
+262,144 multiply-adds (measured; torch's threads are set by ``torch_threads``, OpenBLAS's are not):
+a policy with a larger layer at the rollout's number of envs acts through torch.
+
 Covered: a CPU float32 :class:`~rlgrad.policies.PolicyNetwork` without a CNN encoder or recurrent
 layer, its trunk of linear layers with tanh, ReLU or LeakyReLU, a Categorical or diagonal Gaussian head (not
 gSDE). :meth:`NumpyActor.for_policy` returns None for any other policy, which acts through torch.
@@ -25,6 +29,8 @@ from torch import Tensor, nn
 
 from rlgrad.distributions import CategoricalHead, GaussianHead
 from rlgrad.normalization import EPS
+
+SINGLE_THREAD_MACS = 262_144  # OpenBLAS's sgemm runs on one thread up to this many multiply-adds
 
 
 def _view(tensor: Tensor) -> np.ndarray:
@@ -47,7 +53,8 @@ class NumpyActor:
         self.log_std = _view(policy.actor.log_std) if self.gaussian else None
 
     @classmethod
-    def for_policy(cls, policy) -> NumpyActor | None:
+    def for_policy(cls, policy, rows: int) -> NumpyActor | None:
+        """The numpy actor of ``policy`` for ``rows`` observations at a time (the envs), or None."""
         from rlgrad.policies import PolicyNetwork  # policies' own module imports this one
 
         if (type(policy) is not PolicyNetwork or policy.recurrent or policy.encoder is not None
@@ -69,7 +76,10 @@ class NumpyActor:
                 layers[-1] = (weight, bias, "leaky", getattr(module, "negative_slope", 0.0))
             else:  # another activation or module: torch's path
                 return None
-        return cls(policy, layers)
+        actor = cls(policy, layers)
+        if max(rows * w.size for w in [*(layer[0] for layer in layers), actor.head[0]]) > SINGLE_THREAD_MACS:
+            return None
+        return actor
 
     def act(self, obs: Tensor, generator: torch.Generator | None = None) -> Tensor:
         """A sampled action per row of raw ``obs``: :meth:`PolicyNetwork.act`'s, to float32 rounding."""

@@ -205,7 +205,7 @@ class Collector:
         with torch.inference_mode():
             # gSDE draws its noise weights at each rollout's start (and every sde_sample_freq steps); None otherwise.
             exploration = self.policy.exploration_noise(N)
-            fast = None if self.state is not None else NumpyActor.for_policy(self.policy)  # None: torch acts
+            fast = None if self.state is not None else NumpyActor.for_policy(self.policy, N)  # None: torch acts
             every = self.policy.sde_sample_freq  # > 0: new noise every that many steps (SB3's sde_sample_freq)
             for t in range(T):
                 if every > 0 and t > 0 and t % every == 0:
@@ -275,7 +275,7 @@ class Collector:
         obs_steps, action_steps, reward_steps, active_steps = [], [], [], []
         with torch.inference_mode():
             exploration = self.policy.exploration_noise(self.num_envs)  # gSDE: held for the episode
-            fast = NumpyActor.for_policy(self.policy)  # None: torch acts
+            fast = NumpyActor.for_policy(self.policy, self.num_envs)  # None: torch acts
             while active.any():
                 actions = self.policy.act(self.obs, exploration=exploration) if fast is None else fast.act(self.obs)
                 obs_steps.append(self.obs)

@@ -33,7 +33,7 @@ def test_the_numpy_actor_samples_the_torch_paths_actions(spaces, overrides, rows
     if policy.obs_norm is not None:  # statistics away from 0 and 1, some observations clipped
         policy.obs_norm.mean.uniform_(-0.5, 0.5)
         policy.obs_norm.var.uniform_(0.01, 3.0)
-    actor = NumpyActor.for_policy(policy)
+    actor = NumpyActor.for_policy(policy, rows)
     assert actor is not None
     obs = observations(spaces[0], rows, torch.Generator().manual_seed(2))
     for step in range(20):  # the same draws from the same generator state: the same actions
@@ -50,7 +50,7 @@ def test_the_numpy_actor_samples_the_torch_paths_actions(spaces, overrides, rows
 def test_the_numpy_actor_reads_the_parameters_as_they_are_updated():
     # Views of the tensors' memory: an optimizer step (in place) changes the actions at once.
     policy, optimizer = policy_for(CONTINUOUS)
-    actor = NumpyActor.for_policy(policy)
+    actor = NumpyActor.for_policy(policy, 4)
     obs = torch.randn(4, 5)
     before = actor.act(obs, generator=torch.Generator().manual_seed(0))
     with torch.no_grad():
@@ -67,5 +67,11 @@ def test_the_numpy_actor_reads_the_parameters_as_they_are_updated():
 ])
 def test_other_policies_act_through_torch(spaces, overrides):
     policy, _ = policy_for(spaces, *overrides)
-    assert NumpyActor.for_policy(policy) is None
-    assert NumpyActor.for_policy(policy.double()) is None
+    assert NumpyActor.for_policy(policy, 1) is None
+    assert NumpyActor.for_policy(policy.double(), 1) is None
+
+
+def test_a_product_openblas_would_thread_goes_through_torch():
+    policy, _ = policy_for(DISCRETE)  # 64-64 layers: 64 x 64 x 64 multiply-adds, the single-thread limit
+    assert NumpyActor.for_policy(policy, 64) is not None
+    assert NumpyActor.for_policy(policy, 65) is None

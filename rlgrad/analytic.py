@@ -4,11 +4,12 @@ A 64-64 policy on a minibatch of 64-256 rows spends much of a gradient step in a
 per-node bookkeeping, not in arithmetic: its backward (a handful of small matrix products) costs
 1.2-1.5x its forward on a 2-core machine. Here the forward runs without a graph
 and each parameter's gradient is written straight into its ``.grad`` (a view of the optimizer's
-one buffer, :mod:`rlgrad.optim`), from the closed forms below. The loss and the terms returned are
-:func:`rlgrad.losses.ppo_loss_parts`' (the function autograd's path calls), here computed with
-the per-row intermediates the gradient starts from. The matrix products and the activations run
-in torch (its threads, MKL); the per-row terms (vectors of a minibatch's 64-256 numbers) in
-numpy on the same memory, where a call costs about 1 µs against torch's 3-5 µs of dispatch.
+one buffer, :mod:`rlgrad.optim`), from the closed forms below. The loss and the terms returned
+follow :func:`rlgrad.losses.ppo_loss`'s formulas (the function autograd's path calls), computed
+here beside the per-row intermediates the gradient starts from. The matrix products and the
+activations run in torch (its threads, MKL); the per-row terms (vectors of a minibatch's 64-256
+numbers) in numpy on the same memory, where a call costs about 1 µs against torch's 3-5 µs of
+dispatch.
 
 With ``g`` the gradient of the loss with respect to each row's log-probability (the surrogate's
 ``-A * ratio`` where the unclipped term is the one taken, else 0, times the row's weight):
@@ -160,7 +161,7 @@ class AnalyticPPO:
         critic_trunk = run_layers(self.critic_trunk, x) if self.critic_trunk is not None else None
         critic = run_layers(self.critic, features if critic_trunk is None else critic_trunk[-1])
 
-        # The per-row terms on rows of 1-6 numbers: numpy, on the tensors' memory.
+        # The per-row terms (a few numbers a row): numpy, on the tensors' memory.
         rows = RowData(actions.numpy(), old_log_probs.numpy(), old_values.numpy(), targets.numpy(),
                        advantages.numpy(), weights.numpy())
         if self.gaussian:
@@ -208,7 +209,7 @@ class RowData:
 
 def ppo_rows(log_prob: np.ndarray, entropy: np.ndarray, values: np.ndarray, rows: RowData, clip_range: float,
              clip_range_vf: float | None, value_coef: float, entropy_coef: float):
-    """:func:`rlgrad.losses.ppo_loss_parts`' formulas in numpy: ``(terms in TERMS' order,
+    """:func:`rlgrad.losses.ppo_loss`' formulas in numpy: ``(terms in TERMS' order,
     dL/dlog_prob, dL/dV)`` per row. ``tests/test_analytic.py`` checks them against that function."""
     w = rows.weights
     log_ratio = log_prob - rows.old_log_probs

@@ -7,8 +7,6 @@ next-step autoreset inserts one reset step per finished episode, which must not 
 
 from __future__ import annotations
 
-from typing import NamedTuple
-
 import torch
 from torch import Tensor
 
@@ -88,21 +86,7 @@ def explained_variance(values: Tensor, returns: Tensor, mask: Tensor | None = No
     return 1.0 - variance(returns - values) / var_returns
 
 
-class PPOParts(NamedTuple):
-    """:func:`ppo_loss`'s per-row intermediates, from which :mod:`rlgrad.analytic` writes its
-    gradient by hand without computing them again."""
-
-    unclipped: Tensor  # -A r
-    clipped: Tensor  # -A clip(r, 1 - clip_range, 1 + clip_range)
-    residual: Tensor  # G - V, V clipped around V_old with clip_range_vf
-
-
-def ppo_loss(*args, **kwargs) -> dict[str, Tensor]:
-    """:func:`ppo_loss_parts`' terms (its arguments): the loss the learner backpropagates."""
-    return ppo_loss_parts(*args, **kwargs)[0]
-
-
-def ppo_loss_parts(
+def ppo_loss(
     log_probs: Tensor,
     old_log_probs: Tensor,
     entropy: Tensor,
@@ -115,7 +99,7 @@ def ppo_loss_parts(
     clip_range_vf: float | None,
     value_coef: float,
     entropy_coef: float,
-) -> tuple[dict[str, Tensor], PPOParts]:
+) -> dict[str, Tensor]:
     """PPO's clipped surrogate (Schulman et al. 2017, eq. 7) with A2C's critic and entropy terms.
 
     ``ratio = pi(a|s) / pi_old(a|s)``; actor ``max(-A * ratio, -A * clip(ratio, 1 - eps, 1 + eps))``;
@@ -149,7 +133,7 @@ def ppo_loss_parts(
     with torch.no_grad():
         approx_kl = (((ratio - 1.0) - log_ratio) * weights).sum()
         clip_fraction = (((ratio - 1.0).abs() > clip_range).to(weights.dtype) * weights).sum()
-    terms = {
+    return {
         "loss": loss,
         "policy_loss": policy_loss.detach(),
         "value_loss": value_loss.detach(),
@@ -157,4 +141,3 @@ def ppo_loss_parts(
         "approx_kl": approx_kl,
         "clip_fraction": clip_fraction,
     }
-    return terms, PPOParts(unclipped, clipped, residual)

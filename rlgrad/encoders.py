@@ -171,7 +171,7 @@ class ConvEncoder(nn.Module):
         elif self.layout == "hw":
             x = x.unsqueeze(1)
         # Channels first in memory too, copied as bytes: on the CPU, conv2d on the permuted view
-        # (channels-last strides) took 1.8x as long on MinAtar's frames.
+        # (channels-last strides) took 1.8x as long in the forward on MinAtar's frames.
         x = x.contiguous().float() * self.scale
         x = self.convs(x).flatten(1)
         return F.relu(self.linear(x)).reshape(list(lead) + [self.features])

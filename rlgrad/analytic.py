@@ -40,7 +40,7 @@ import torch
 from torch import Tensor, nn
 
 from rlgrad.distributions import CategoricalHead, GaussianHead
-from rlgrad.policies import PolicyNetwork, tanh_
+from rlgrad.policies import PolicyNetwork, linear_pairs, tanh_
 
 ACTIVATIONS = {nn.Tanh: "tanh", nn.ReLU: "relu"}
 HALF_LOG_2PI = 0.5 * math.log(2 * math.pi)
@@ -53,18 +53,13 @@ class Layer:
 
 
 def layers_of(modules: nn.Sequential | None) -> list[Layer] | None:
-    """``Linear [activation]`` pairs of an MLP, or None where a module is anything else."""
+    """``Linear [activation]`` pairs of an MLP, or None where a module or activation is another."""
     if modules is None:
         return []
-    layers: list[Layer] = []
-    for module in modules:
-        if type(module) is nn.Linear and module.bias is not None:
-            layers.append(Layer(module, None))
-        elif type(module) in ACTIVATIONS and layers and layers[-1].activation is None:
-            layers[-1].activation = ACTIVATIONS[type(module)]
-        else:
-            return None
-    return layers
+    pairs = linear_pairs(modules)
+    if pairs is None or any(act is not None and type(act) not in ACTIVATIONS for _, act in pairs):
+        return None
+    return [Layer(linear, None if act is None else ACTIVATIONS[type(act)]) for linear, act in pairs]
 
 
 def run_layers(layers: list[Layer], x: Tensor) -> list[Tensor]:

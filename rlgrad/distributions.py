@@ -25,7 +25,6 @@ class Categorical:
     def __init__(self, logits: Tensor):
         self.logits = logits
         self._log_probs: Tensor | None = None  # made when first asked for: acting needs none
-        self._probs: Tensor | None = None
 
     @property
     def log_probs(self) -> Tensor:
@@ -36,9 +35,7 @@ class Categorical:
 
     @property
     def probs(self) -> Tensor:
-        if self._probs is None:  # the entropy and the gradient by hand both read it
-            self._probs = self.log_probs.exp()
-        return self._probs
+        return self.log_probs.exp()
 
     def sample(self, generator: torch.Generator | None = None) -> Tensor:
         # Exponential-race sampling: argmax(p_i / E_i) with E_i ~ Exp(1) is distributed as p (a

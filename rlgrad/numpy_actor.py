@@ -29,6 +29,7 @@ from torch import Tensor, nn
 
 from rlgrad.distributions import CategoricalHead, GaussianHead
 from rlgrad.normalization import EPS
+from rlgrad.policies import PolicyNetwork, linear_pairs
 
 SINGLE_THREAD_MACS = 262_144  # OpenBLAS's sgemm runs on one thread up to this many multiply-adds
 
@@ -55,27 +56,23 @@ class NumpyActor:
     @classmethod
     def for_policy(cls, policy, rows: int) -> NumpyActor | None:
         """The numpy actor of ``policy`` for ``rows`` observations at a time (the envs), or None."""
-        from rlgrad.policies import PolicyNetwork  # policies' own module imports this one
-
         if (type(policy) is not PolicyNetwork or policy.recurrent or policy.encoder is not None
                 or type(policy.actor) not in (CategoricalHead, GaussianHead)):
             return None
         if any(p.device.type != "cpu" or p.dtype != torch.float32 for p in policy.parameters()):
             return None
+        pairs = linear_pairs(policy.trunk)
+        if pairs is None:
+            return None
         layers: list[Layer] = []
-        for module in policy.trunk:
-            if type(module) is nn.Linear and module.bias is not None:
-                layers.append((_view(module.weight), _view(module.bias), None, 0.0))
-                continue
-            if not layers or layers[-1][2] is not None:  # not after a linear layer
+        for linear, activation in pairs:
+            if activation is None or type(activation) is nn.Tanh:
+                kind = None if activation is None else "tanh"
+            elif type(activation) in (nn.ReLU, nn.LeakyReLU):
+                kind = "leaky"
+            else:  # another activation: torch's path
                 return None
-            weight, bias = layers[-1][:2]
-            if type(module) is nn.Tanh:
-                layers[-1] = (weight, bias, "tanh", 0.0)
-            elif type(module) in (nn.ReLU, nn.LeakyReLU):
-                layers[-1] = (weight, bias, "leaky", getattr(module, "negative_slope", 0.0))
-            else:  # another activation or module: torch's path
-                return None
+            layers.append((_view(linear.weight), _view(linear.bias), kind, getattr(activation, "negative_slope", 0.0)))
         actor = cls(policy, layers)
         if max(rows * w.size for w in [*(layer[0] for layer in layers), actor.head[0]]) > SINGLE_THREAD_MACS:
             return None

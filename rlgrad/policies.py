@@ -76,6 +76,21 @@ def run_mlp(layers: nn.Sequential, x: Tensor) -> Tensor:
     return x
 
 
+def linear_pairs(modules: nn.Sequential) -> list[tuple[nn.Linear, nn.Module | None]] | None:
+    """An MLP's ``Linear [activation]`` pairs: each linear layer (with a bias) and the module right
+    after it, or None after the last one (a head); None where the modules are anything else. What
+    the paths that run an MLP without torch's modules (the gradient by hand, the numpy actor) read."""
+    pairs: list[tuple[nn.Linear, nn.Module | None]] = []
+    for module in modules:
+        if type(module) is nn.Linear and module.bias is not None:
+            pairs.append((module, None))
+        elif pairs and pairs[-1][1] is None and type(module) is not nn.Linear:
+            pairs[-1] = (pairs[-1][0], module)
+        else:  # two activations in a row, a linear layer without a bias
+            return None
+    return pairs
+
+
 def mlp(in_dim: int, widths: list[int], activation: str) -> nn.Sequential:
     layers: list[nn.Module] = []
     for width in widths:

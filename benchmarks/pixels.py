@@ -20,6 +20,7 @@ Random play on MinAtar/Breakout-v1 scores about 0.5 per episode (measured: ``--r
     python benchmarks/pixels.py --seeds 3 --budget 2000000 --variants ppo-cnn ppo-mlp
     python benchmarks/pixels.py --seeds 3 --sb3-python .venv-bench/bin/python --sb3-steps 100000 --variants
     python benchmarks/pixels.py torch_threads=1 --variants ppo-cnn --first-seed 2 --seeds 1   # beside other runs
+    python benchmarks/pixels.py --seeds 0 --atari-run 1000000   # one PPO run on Breakout, about an hour here
     python benchmarks/pixels.py --replot
 
 Each invocation merges its results into ``minatar.json`` by variant, budget and seed, so seeds run
@@ -206,6 +207,40 @@ def atari_sps(env_id: str, seed: int, steps: int, vectorization: str, scratch: P
     return train(compose_config(*overrides), scratch / f"atari-{vectorization}-{seed}")["train_sps"]
 
 
+ATARI_WINDOW = 100  # training episodes in the Atari run's running mean
+
+
+def atari_run(env_id: str, seed: int, steps: int, run_dir: Path, extra: tuple[str, ...] = ()) -> dict:
+    """One rlgrad PPO run of the preset (tuned/ppo_atari.yaml) on an ALE game for ``steps`` agent
+    steps: its training episodes' raw game scores (every life, as the logged return counts them),
+    their running mean over ``ATARI_WINDOW`` episodes, the wall time and steps/s. Checkpoints every
+    100k steps in ``run_dir``: an interrupted run goes on with ``rlgrad train resume=<run_dir>``."""
+    import numpy as np
+
+    sys.path.insert(0, str(ROOT))
+    from rlgrad.analysis.runs import read_episodes
+    from rlgrad.config.compose import compose_config
+    from rlgrad.run import train
+
+    overrides = ["algo=ppo", "env=atari", f"env.id={env_id}", f"seed={seed}", f"total_steps={steps}",
+                 "eval.every_steps=0", "eval.episodes=10", "env.max_episode_steps=27000",
+                 "checkpoint.every_steps=100000", "progress=none", *extra]
+    load = os.getloadavg()[0]
+    start = time.perf_counter()
+    summary = train(compose_config(*overrides), run_dir)
+    seconds = time.perf_counter() - start
+    read = read_episodes(run_dir / "episodes.csv")
+    assert read is not None, f"no episodes.csv in {run_dir}"
+    at, scores = read
+    mean = np.convolve(scores, np.ones(ATARI_WINDOW) / ATARI_WINDOW, mode="valid")  # episodes W..n
+    keep = np.unique(np.linspace(0, mean.size - 1, min(mean.size, 400)).astype(int))  # enough points for a curve
+    return {"env": env_id, "seed": seed, "steps": steps, "seconds": seconds, "sps": summary["train_sps"],
+            "episodes": int(scores.size), "first": float(scores[:ATARI_WINDOW].mean()),
+            "last": float(scores[-ATARI_WINDOW:].mean()), "best_mean": float(mean.max()),
+            "final_eval": summary["final_eval_return"], "curve_steps": at[ATARI_WINDOW - 1:][keep].tolist(),
+            "curve": mean[keep].tolist(), "overrides": overrides, "load": load}
+
+
 def merge_results(saved: dict, fresh: dict) -> dict:
     """``saved`` (minatar.json) with ``fresh`` results over it: a run replaces the saved run of its
     variant, env, budget and seed (SB3's whole runs: of its env, budget and seed), so invocations on
@@ -287,13 +322,40 @@ def markdown(saved: dict) -> str:
             lines.append(f"| {a['seed']} | {a['rlgrad_sync_sps']:,.0f} | {a['rlgrad_envpool_sps']:,.0f} | "
                          f"{a['sb3_sps']:,.0f} | {a['rlgrad_sync_sps'] / a['sb3_sps']:.2f}x | "
                          f"{a['rlgrad_envpool_sps'] / a['sb3_sps']:.2f}x | {a.get('load', float('nan')):.1f} |")
+    run = saved.get("atari_run")
+    if run:
+        lines += ["", f"One Atari run: rlgrad PPO (tuned/ppo_atari.yaml, env.vectorization=auto) on {run['env']}, seed "
+                  f"{run['seed']}, {run['steps']:,} agent steps ({4 * run['steps']:,} frames) in {run['seconds']:,.0f} s "
+                  f"({run['seconds'] / 3600:.2f} h, {run['sps']:,.0f} training steps/s, load average {run['load']:.1f} "
+                  f"at its start). Training episodes' raw game scores (whole games), mean of {ATARI_WINDOW}: "
+                  f"{run['first']:.2f} over the first {ATARI_WINDOW} episodes, {run['last']:.2f} over the last, "
+                  f"{run['best_mean']:.2f} at best ({run['episodes']:,} episodes); the final deterministic "
+                  f"evaluation (10 episodes): {run['final_eval']:.2f}.", "",
+                  f"![atari]({atari_png(run['env'])})"]
     lines += ["", *(f"![{v}](minatar_{v}.png)" for v in sorted({r['variant'] for r in rows})), ""]
     return "\n".join(lines)
+
+
+def atari_png(env_id: str) -> str:
+    return f"atari_{env_id.replace('/', '_').lower()}.png"
 
 
 def plot(saved: dict, out: Path) -> None:
     import numpy as np
     from matplotlib.figure import Figure
+
+    run = saved.get("atari_run")
+    if run:
+        fig = Figure(figsize=(7, 4.2), dpi=110)
+        ax = fig.subplots()
+        ax.plot(np.asarray(run["curve_steps"]), np.asarray(run["curve"]), linewidth=1.2, label=f"seed {run['seed']}")
+        ax.set_title(f"{run['env']}: rlgrad PPO, training episodes' game scores, mean of {ATARI_WINDOW}")
+        ax.set_xlabel("agent steps (x 4 frames)")
+        ax.set_ylabel("game score")
+        ax.legend(fontsize=8)
+        ax.grid(alpha=0.3)
+        fig.tight_layout()
+        fig.savefig(out / atari_png(run["env"]))
 
     for variant in sorted({r["variant"] for r in saved.get("runs", [])}):
         runs = [r for r in saved["runs"] if r["variant"] == variant]
@@ -330,6 +392,10 @@ def main() -> None:
     parser.add_argument("--atari-steps", type=int, default=0, help="also time PPO on --atari-env side by side with "
                         "SB3 (the zoo's Atari settings) over this many env steps per seed (needs --sb3-python)")
     parser.add_argument("--atari-env", default="BreakoutNoFrameskip-v4")
+    parser.add_argument("--atari-run", type=int, default=0, metavar="STEPS",
+                        help="one rlgrad PPO run of STEPS agent steps on --atari-env (seed --first-seed): curve, wall time")
+    parser.add_argument("--atari-dir", type=Path, default=ROOT / "outputs" / "bench-atari",
+                        help="the --atari-run run directory (kept: its checkpoints resume an interrupted run)")
     parser.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results")
     parser.add_argument("--replot", action="store_true")
     parser.add_argument("overrides", nargs="*", help="extra Hydra overrides for rlgrad's runs (torch_threads=1 for "
@@ -375,6 +441,11 @@ def main() -> None:
                     atari.append(row)
                     print(f"atari seed {seed}: {row}", flush=True)
                 fresh["atari_side_by_side"] = atari
+            if args.atari_run:
+                fresh["atari_run"] = atari_run(args.atari_env, args.first_seed, args.atari_run, args.atari_dir,
+                                                extra=tuple(args.overrides))
+                print(f"atari run: {fresh['atari_run']['last']:.2f} over the last {ATARI_WINDOW} episodes in "
+                      f"{fresh['atari_run']['seconds']:.0f} s", flush=True)
             if args.sb3_python and args.sb3_full:
                 fresh["sb3_full"] = []
                 for seed in seeds:

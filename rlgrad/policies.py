@@ -21,6 +21,7 @@ The interface follows Stable-Baselines3: ``forward(obs) -> (distribution, value)
 
 from __future__ import annotations
 
+import logging
 import math
 from typing import cast
 
@@ -37,6 +38,8 @@ from rlgrad.errors import ConfigError
 from rlgrad.normalization import RunningNorm
 from rlgrad.recurrent import RecurrentCell, reset_where
 
+log = logging.getLogger("rlgrad")
+
 # Each of the schema's model.activation choices (rlgrad.config.schema.ACTIVATIONS), as a module.
 ACTIVATIONS = {
     "tanh": nn.Tanh,
@@ -45,6 +48,11 @@ ACTIVATIONS = {
     "elu": nn.ELU,
     "gelu": nn.GELU,
 }
+
+
+def cpu_has_bfloat16() -> bool:
+    """Whether this CPU runs bfloat16 matrix products natively (oneDNN's AVX512-BF16 or AMX)."""
+    return bool(torch.ops.mkldnn._is_mkldnn_bf16_supported())
 
 
 def tanh_(y: Tensor) -> Tensor:
@@ -113,6 +121,14 @@ class PolicyNetwork(nn.Module):
         self.critic_encoder: ConvEncoder | None = None
         if self.encoder is not None and self.has_critic and not self.shared:
             self.critic_encoder = make_encoder(observation_space, cfg.encoder, dict(cfg.encoder_kwargs))
+        if self.encoder is None and cfg.precision != "float32":
+            raise ConfigError(f"model.precision={cfg.precision} applies to the CNN encoder, and these observations are "
+                              "a vector (no CNN): drop model.precision")
+        # bfloat16: the CNN's arithmetic under autocast (the encoders' weights and outputs stay float32).
+        self.encoder_dtype = torch.bfloat16 if cfg.precision == "bfloat16" else None
+        if self.encoder_dtype is not None and not cpu_has_bfloat16():
+            log.warning("model.precision=bfloat16 on a CPU without bfloat16 instructions (AVX512-BF16 or AMX): its "
+                        "arithmetic is emulated and slower than float32's; set model.precision=float32 here")
         if self.encoder is None and not cfg.hidden and cfg.recurrent == "none":
             raise ConfigError("model.hidden=[] leaves a vector observation no layer to learn features: give the trunk "
                               "widths, for example model.hidden=[64,64]")
@@ -176,10 +192,24 @@ class PolicyNetwork(nn.Module):
         if self.has_critic:
             nn.init.orthogonal_(cast(nn.Linear, self.critic[-1]).weight, gain=1.0)
 
+    def _encode(self, encoder: ConvEncoder, frames: Tensor) -> Tensor:
+        """``encoder``'s float32 features of ``frames``, computed in ``model.precision``. Autocast
+        here rather than inside the encoder keeps the module plain for TorchScript and ONNX."""
+        if self.encoder_dtype is None:
+            return encoder(frames)
+        with torch.autocast(frames.device.type, dtype=self.encoder_dtype):
+            features = encoder(frames)
+        return features.float()
+
+    def use_float32(self) -> None:
+        """Compute the encoder in float32 from now on, whatever ``model.precision`` said (the
+        weights are float32 either way): what an export computes, and its check."""
+        self.encoder_dtype = None
+
     def _observe(self, obs: Tensor) -> Tensor:
         """The actor's input from raw observations: the CNN's features, or the (normalized) vector."""
         if self.encoder is not None:
-            return self.encoder(obs)
+            return self._encode(self.encoder, obs)
         if self.obs_scale is not None:
             obs = obs.float() * self.obs_scale
         return obs if self.obs_norm is None else self.obs_norm.normalize(obs)
@@ -187,7 +217,7 @@ class PolicyNetwork(nn.Module):
     def _critic_input(self, raw: Tensor, observed: Tensor) -> Tensor:
         """What a critic of its own (``model.shared=false``) reads: its own CNN's features of the
         raw frames, else the actor's input (``observed``, a vector)."""
-        return observed if self.critic_encoder is None else self.critic_encoder(raw)
+        return observed if self.critic_encoder is None else self._encode(self.critic_encoder, raw)
 
     def _value(self, critic_input: Tensor, actor_features: Tensor | None) -> Tensor:
         """V from the critic's input (the observation, or its own recurrent layer's output) or
@@ -291,6 +321,6 @@ class PolicyNetwork(nn.Module):
         self._feed_forward_only("predict_values")
         if self.critic_trunk is None:  # the shared trunk's features
             return self._value(obs, run_mlp(self.trunk, self._observe(obs)))
-        critic_in = self.critic_encoder(obs) if self.critic_encoder is not None else self._observe(obs)
+        critic_in = self._encode(self.critic_encoder, obs) if self.critic_encoder is not None else self._observe(obs)
         return self._value(critic_in, None)
 

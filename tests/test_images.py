@@ -61,6 +61,32 @@ def test_channels_last_and_first_frames_give_the_same_features_and_bytes_are_sca
     assert hwc(pixels.view(5, 1, 10, 10, 3)).shape == (5, 1, 128)
 
 
+def test_a_bfloat16_encoder_keeps_float32_weights_and_gradients_and_rounds_like_bfloat16():
+    space, actions = frames(1, (10, 10, 4), np.bool_), gym.spaces.Discrete(3)
+    torch.manual_seed(0)
+    wide = load_config(compose_config("algo=ppo", "env=minatar")).model  # the preset: 32 channels, 256 features
+    assert wide.precision == "bfloat16"
+    low = build_policy(wide, space, actions)
+    full = build_policy(load_config(compose_config("algo=ppo", "env=minatar", "model.precision=float32")).model,
+                        space, actions)
+    full.load_state_dict(low.state_dict())  # the same weights; only the encoder's arithmetic differs
+    assert all(p.dtype == torch.float32 for p in low.parameters())
+    obs = torch.rand(64, 10, 10, 4) > 0.8
+    (low_dist, low_value), (full_dist, full_value) = low(obs), full(obs)
+    assert low_value.dtype == torch.float32 and low_dist.logits.dtype == torch.float32
+    # bfloat16 keeps 8 bits of mantissa: within a few of its units, and not float32's result
+    features, reference = low._observe(obs), full._observe(obs)
+    assert not torch.equal(features, reference)
+    torch.testing.assert_close(features, reference, rtol=0.03, atol=0.03 * float(reference.detach().abs().max()))
+    grads = []
+    for policy, (dist, value) in ((low, (low_dist, low_value)), (full, (full_dist, full_value))):
+        policy.zero_grad()
+        (dist.log_prob(torch.zeros(64, dtype=torch.long)).mean() + value.square().mean()).backward()
+        grads.append(torch.cat([p.grad.flatten() for p in policy.parameters() if p.grad is not None]))
+    assert grads[0].dtype == torch.float32
+    assert float(torch.nn.functional.cosine_similarity(grads[0], grads[1], dim=0)) > 0.99
+
+
 # ---- the learning-only signals -------------------------------------------------------------------
 class LivesEnv(gym.Env):
     """Frames of bytes; reward 7 every step; a life lost every 3 steps, the game over with the last."""
@@ -133,6 +159,8 @@ def test_a_minatar_ppo_run_keeps_bytes_resumes_exactly_and_exports_raw_frames(tm
     from rlgrad.commands.export import export_run, load_exported
 
     trained = load_trained_policy(full, "last")
+    assert trained.policy.encoder_dtype == torch.bfloat16  # the preset trains the CNN in bfloat16
+    trained.policy.use_float32()  # exports compute in float32: the checkpoint's weights in float32
     env = gym.make("MinAtar/Breakout-v1")
     for fmt in ("torchscript", "onnx"):
         run = load_exported(export_run(full, format=fmt, checkpoint="last"), fmt)
@@ -155,8 +183,11 @@ def test_a_minatar_ppo_run_keeps_bytes_resumes_exactly_and_exports_raw_frames(tm
     ("env=minatar", "model.normalize_obs=true"),
     ("env=minatar", "model.encoder_kwargs={kernels:[11],strides:[1],channels:[4]}"),
     ("env=atari", "env.atari.frame_stack=0"),
+    ("env=cartpole", "model.precision=bfloat16"),
+    ("env=minatar", "model.encoder=mlp", "env.wrappers=[FlattenObservation]", "model.precision=bfloat16"),
+    ("env=minatar", "model.precision=float16"),
 ], ids=["image-mlp", "vector-cnn", "vector-stack", "atari-on-cartpole", "image-normalize", "kernel-too-big",
-        "no-frames"])
+        "no-frames", "bfloat16-without-cnn", "bfloat16-with-mlp", "unknown-precision"])
 def test_bad_image_inputs_end_in_one_line_and_write_nothing(tmp_path, args, capsys):
     run_dir = tmp_path / "run"
     result = run_main(capsys, "train", *args, "total_steps=64", f"hydra.run.dir={run_dir}")

@@ -276,6 +276,9 @@ def export_run(target: str | Path, format: str = "torchscript", checkpoint: str 
         except ImportError as exc:
             raise UserError(f"format=onnx needs {exc.name}: pip install 'rlgrad[export]'") from None
     trained = load_trained_policy(target, checkpoint, need_env=False)  # the checkpoint holds its spaces
+    # An export computes in float32 (ONNX runtimes have few bfloat16 kernels); so does the check
+    # against the checkpoint. A bfloat16-trained encoder's weights are float32 already.
+    trained.policy.use_float32()
     path = Path(out) if out else trained.run_dir / "export" / f"policy_{trained.checkpoint_label}{FORMATS[format]}"
     path.parent.mkdir(parents=True, exist_ok=True)
 
@@ -291,6 +294,8 @@ def export_run(target: str | Path, format: str = "torchscript", checkpoint: str 
         "checkpoint": str(trained.checkpoint_path),
         "checkpoint_env_steps": trained.env_steps,
         "algo": trained.config.algo.name,
+        "precision": "float32",  # the trained encoder's was model.precision
+        "trained_precision": trained.config.model.precision,
     }
     observation_space = cast(gym.spaces.Box, trained.observation_space)  # the policy's: a Box (vector or frames)
     obs = random_observations(observation_space, CHECK_BATCH)

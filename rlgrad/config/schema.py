@@ -110,6 +110,7 @@ class EnvConfig:
 ACTIVATIONS = ("tanh", "relu", "leaky_relu", "elu", "gelu")  # rlgrad.policies maps each to its module
 ENCODERS = ("auto", "mlp", "cnn")  # model.encoder (rlgrad.encoders.choose_encoder)
 RECURRENT = ("none", "lstm", "gru")  # model.recurrent (rlgrad.recurrent.KINDS, and none)
+PRECISIONS = ("float32", "bfloat16")  # model.precision (rlgrad.policies.PolicyNetwork._encode)
 
 
 @dataclass
@@ -125,6 +126,10 @@ class ModelConfig:
                                          "after them), layout (auto | hwc | chw: where the channels are)",
                                          example="'model.encoder_kwargs={channels:[32],kernels:[3],strides:[1],"
                                          "features:256}'")
+    precision: str = key("float32", "the CNN encoder's arithmetic: float32 | bfloat16 (its convolutions and linear "
+                         "layer under torch.autocast, about 2x faster on a CPU with AVX512-BF16 or AMX; weights, "
+                         "gradients, the optimizer, the heads, checkpoints and exports stay float32)",
+                         choices=PRECISIONS, example="env=minatar model.precision=bfloat16")
     hidden: list[int] = key(factory=lambda: [64, 64], help="trunk layer widths ([] with a CNN or a recurrent layer: "
                             "the heads read its features)", example="model.hidden=[128,128]")
     activation: str = key("tanh", "the trunk's activation", choices=ACTIVATIONS, example="model.activation=relu")
@@ -161,6 +166,9 @@ class ModelConfig:
                                 "model.shared=false)", example="model.recurrent=gru model.recurrent_hidden=128")
 
     def check(self) -> None:
+        if self.precision != "float32" and self.encoder == "mlp":
+            raise ConfigError(f"model.precision={self.precision} applies to the CNN encoder, and model.encoder=mlp has "
+                              "none: drop model.precision (or use model.encoder=cnn on image observations)")
         if self.recurrent == "none" and self.encoder == "mlp":
             need(len(self.hidden) >= 1 and all(h >= 1 for h in self.hidden), "model.hidden", self.hidden,
                  "a non-empty list of positive widths, for example model.hidden=[64,64]")

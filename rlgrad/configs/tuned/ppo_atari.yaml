@@ -6,6 +6,7 @@
 model:
   encoder: cnn
   shared: true
+  precision: bfloat16   # the Nature CNN in bfloat16 (AVX512-BF16 here): about 2x the steps/s of float32
   hidden: []
   critic_hidden: []
 algo:

@@ -12,6 +12,7 @@ model:
     channels: [32]
     features: 256
   shared: true
+  precision: bfloat16   # the CNN in bfloat16 (AVX512-BF16 here): about 2x the steps/s of float32
   hidden: []
   critic_hidden: []
 algo:

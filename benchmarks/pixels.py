@@ -349,7 +349,7 @@ def plot(saved: dict, out: Path) -> None:
         fig = Figure(figsize=(7, 4.2), dpi=110)
         ax = fig.subplots()
         ax.plot(np.asarray(run["curve_steps"]), np.asarray(run["curve"]), linewidth=1.2, label=f"seed {run['seed']}")
-        ax.set_title(f"{run['env']}: rlgrad PPO, training episodes' game scores, mean of {ATARI_WINDOW}")
+        ax.set_title(f"{run['env']}: rlgrad PPO, training game scores (mean of {ATARI_WINDOW})", fontsize=10)
         ax.set_xlabel("agent steps (x 4 frames)")
         ax.set_ylabel("game score")
         ax.legend(fontsize=8)

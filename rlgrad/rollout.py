@@ -70,6 +70,10 @@ class Rollout:
     # [T, N, state_size]: a recurrent policy's state each env held before acting on obs[t]: A2C and
     # PPO replay whole columns from states[0], PPO's algo.sequence_length pieces from their first.
     states: Tensor | None = None
+    # Recorded while acting when the algorithm asks (collect(record_terms=True), PPO with a CNN):
+    # log pi(actions[t] | obs[t]) [T, N] and V(obs[t]) [T + 1, N] of the policy that collected.
+    log_probs: Tensor | None = None
+    values: Tensor | None = None
 
     @property
     def initial_state(self) -> Tensor | None:
@@ -186,8 +190,10 @@ class Collector:
         """What the update learns from: the reward, or its sign with ``clip_reward``."""
         return np.sign(reward) if self.clip_reward else reward
 
-    def collect(self, n_steps: int) -> Rollout:
-        """``n_steps`` vector steps into fresh ``[T, N]`` tensors (A2C / n-step)."""
+    def collect(self, n_steps: int, record_terms: bool = False) -> Rollout:
+        """``n_steps`` vector steps into fresh ``[T, N]`` tensors (A2C / n-step / PPO).
+        ``record_terms`` (a feed-forward actor-critic): keep each step's log-probability of its
+        action and value, and the value of the last observation (``Rollout.log_probs``, ``values``)."""
         T, N = n_steps, self.num_envs
         obs = torch.empty((T + 1, N) + self.obs.shape[1:], dtype=self.obs_dtype, device=self.device)
         action_shape = (T, N) if self.discrete else (T, N) + cast(gym.spaces.Box, self.envs.single_action_space).shape
@@ -202,10 +208,14 @@ class Collector:
                                                                device=self.device)
         stats = EpisodeStats()
         obs[0] = self.obs
+        record = record_terms and self.state is None
+        log_probs = torch.empty((T, N), device=self.device) if record else None
+        values = torch.empty((T + 1, N), device=self.device) if record else None
         with torch.inference_mode():
             # gSDE draws its noise weights at each rollout's start (and every sde_sample_freq steps); None otherwise.
             exploration = self.policy.exploration_noise(N)
-            fast = None if self.state is not None else NumpyActor.for_policy(self.policy, N)  # None: torch acts
+            # None: torch acts (it must, to record the terms)
+            fast = None if self.state is not None or record else NumpyActor.for_policy(self.policy, N)
             every = self.policy.sde_sample_freq  # > 0: new noise every that many steps (SB3's sde_sample_freq)
             for t in range(T):
                 if every > 0 and t > 0 and t % every == 0:
@@ -215,6 +225,11 @@ class Collector:
                     states[t] = self.state
                     actions[t], self.state = self.policy.act_with_state(
                         obs[t], self.state, torch.from_numpy(starts[t]).to(self.device), exploration=exploration)
+                elif record:
+                    assert log_probs is not None and values is not None  # allocated with record
+                    dist, value = self.policy(obs[t])  # the actor's draw as act's, and the critic's value
+                    actions[t] = dist.sample() if exploration is None else dist.perturb(exploration)
+                    log_probs[t], values[t] = dist.log_prob(actions[t]), value
                 else:
                     actions[t] = self.policy.act(obs[t], exploration=exploration) if fast is None else fast.act(obs[t])
                 reward, terminated[t], done[t], lost = self._env_step(actions[t], obs_out=obs[t + 1])
@@ -225,6 +240,8 @@ class Collector:
                 if lost is not None:  # a lost life ends the episode for learning: no bootstrap across it
                     terminated[t] |= lost
                     done[t] |= lost
+            if values is not None:
+                values[T] = self.policy.predict_values(obs[T])
         self.obs = obs[T].clone()  # the next rollout must not write into this one's buffer
         self.episode_start = starts[T].copy()
         if self.state is not None:
@@ -240,6 +257,8 @@ class Collector:
             episodes=stats,
             starts=torch.from_numpy(starts).to(self.device),
             states=states,
+            log_probs=log_probs,
+            values=values,
         )
 
     def _track_episodes(self, reward: np.ndarray, done: np.ndarray, valid: np.ndarray, stats: EpisodeStats) -> None:

@@ -87,6 +87,32 @@ def test_a_bfloat16_encoder_keeps_float32_weights_and_gradients_and_rounds_like_
     assert float(torch.nn.functional.cosine_similarity(grads[0], grads[1], dim=0)) > 0.99
 
 
+def test_a_cnn_ppo_rollout_records_the_acting_policys_log_probs_and_values():
+    # PPO with a CNN keeps the acting passes' log-probs and values instead of a second pass over the
+    # rollout: the same numbers that pass gives, and the same actions from the same random state.
+    config = load_config(compose_config(*MINATAR, "model.precision=float32", "seed=4"))
+    agent = build_agent(config)
+    try:
+        assert agent.algorithm.record_terms
+        collector, policy = agent.collector, agent.policy
+        recorded = collector.collect(16, record_terms=True)
+        with torch.inference_mode():  # the recording path's draw is act's: the same actions
+            torch.manual_seed(7)
+            acted = policy.act(collector.obs)
+            torch.manual_seed(7)
+            assert torch.equal(policy(collector.obs)[0].sample(), acted)
+        assert recorded.log_probs is not None and recorded.values is not None
+        assert recorded.log_probs.shape == (16, 2) and recorded.values.shape == (17, 2)
+        with torch.no_grad():
+            dist, values = policy.evaluate_rollout(recorded.obs.flatten(0, 1), 16 * 2)
+        torch.testing.assert_close(recorded.log_probs.flatten(), dist.log_prob(recorded.actions.flatten()))
+        torch.testing.assert_close(recorded.values.flatten(), values)
+        plain = collector.collect(4)
+        assert plain.log_probs is None and plain.values is None  # A2C's: its update's own pass has the graph
+    finally:
+        agent.close()
+
+
 # ---- the learning-only signals -------------------------------------------------------------------
 class LivesEnv(gym.Env):
     """Frames of bytes; reward 7 every step; a life lost every 3 steps, the game over with the last."""

@@ -165,7 +165,7 @@ class FeedForward(torch.nn.Module):
     then is, computed directly with torch.nn.LSTMCell / GRUCell on its weights."""
 
     recurrent = False
-    obs_norm = return_norm = None
+    obs_norm = return_norm = encoder = None
     has_critic = True
 
     def __init__(self, policy: PolicyNetwork):

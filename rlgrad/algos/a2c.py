@@ -92,12 +92,13 @@ class ActorCritic(OneGradientStep):
         # algo.normalize_reward: each env's discounted return so far (carried across rollouts).
         self.return_carry = torch.zeros(collector.num_envs) if collector is not None else None
         self.statistics_first = ("return_norm",) if cfg.normalize_reward and cfg.reward_stats_first else ()
+        self.record_terms = False  # the rollout's log-probs and values kept while acting (PPO sets it)
 
     def collect(self, max_episodes: int | None = None) -> Rollout:
         """``n_steps`` steps of every env. An episode budget (``max_episodes``) cannot cut a
         rollout: episodes end anywhere in it, several at once, so the run stops after the update
         that reaches the budget, with the episodes that ended in that update's rollout."""
-        return self.collector.collect(self.cfg.n_steps)
+        return self.collector.collect(self.cfg.n_steps, record_terms=self.record_terms)
 
     def learning_rewards(self, batch: Rollout) -> torch.Tensor:
         """The rewards the critic learns: scaled by ``algo.reward_scale`` and, with

@@ -200,6 +200,10 @@ class PPO(ActorCritic):
         self.generator = torch.Generator().manual_seed(
             int(np.random.SeedSequence([MINIBATCH_STREAM, seed]).generate_state(1)[0]))
         self.clip = cfg.clip_range
+        # A CNN's old log-probs and values come from the acting passes: the update's own pass over
+        # the whole rollout cost about a tenth of a MinAtar update. An MLP acts through numpy, with
+        # no values, and its pass over the rollout is one cheap call; a recurrent one replays it.
+        self.record_terms = policy.encoder is not None and not policy.recurrent
         # The covered policies' gradients by hand (rlgrad.analytic); None: autograd's.
         self.analytic = analytic.AnalyticPPO.for_policy(policy) if cfg.analytic_gradients else None
         self._reset_counts()
@@ -228,9 +232,12 @@ class PPO(ActorCritic):
         self._reset_counts()
         self.clip = self.clip_at(at_step)
         with torch.no_grad():  # the policy that collected the rollout: old log-probs, values, GAE
-            dist, all_values = self.evaluate(batch)
-            all_values = all_values.view(T + 1, N)
-            old_log_probs = dist.log_prob(batch.actions.flatten(0, 1))
+            if batch.log_probs is not None and batch.values is not None:  # recorded while it acted
+                all_values, old_log_probs = batch.values, batch.log_probs.flatten()
+            else:
+                dist, all_values = self.evaluate(batch)
+                all_values = all_values.view(T + 1, N)
+                old_log_probs = dist.log_prob(batch.actions.flatten(0, 1))
             advantages, targets = returns.gae(self.learning_rewards(batch), all_values[:T], all_values[1:],
                                               batch.terminated, batch.done, cfg.gamma, cfg.gae_lambda)
             self.explained_variance = float(losses.explained_variance(all_values[:T], targets, mask=batch.valid))

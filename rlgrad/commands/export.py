@@ -51,6 +51,7 @@ from rlgrad.distributions import CategoricalHead
 from rlgrad.encoders import stored_dtype
 from rlgrad.errors import UserError
 from rlgrad.normalization import EPS
+from rlgrad.policies import PolicyNetwork
 
 FORMATS = {"torchscript": ".pt", "onnx": ".onnx"}
 SPEC = CommandSpec(
@@ -278,7 +279,7 @@ def export_run(target: str | Path, format: str = "torchscript", checkpoint: str 
     trained = load_trained_policy(target, checkpoint, need_env=False)  # the checkpoint holds its spaces
     # An export computes in float32 (ONNX runtimes have few bfloat16 kernels); so does the check
     # against the checkpoint. A bfloat16-trained encoder's weights are float32 already.
-    trained.policy.use_float32()
+    cast(PolicyNetwork, trained.policy).use_float32()
     path = Path(out) if out else trained.run_dir / "export" / f"policy_{trained.checkpoint_label}{FORMATS[format]}"
     path.parent.mkdir(parents=True, exist_ok=True)
 

@@ -9,7 +9,8 @@
 # Why: the runs that miss 475 drive the cart off the track (|x| > 2.4) with the pole upright; a
 # longer horizon and twice the data per update fix more of them. On seeds 201-216 (chosen on
 # 201-208) these settings ended >= 475 on 14 of 16, the zoo's as they are on 7; on seeds 0-4 and
-# 10-14 on 7 of 10, the zoo's also on 7 (docs/recurrent.md). With fewer than 8 envs, name a
+# 10-14 on 7 of 10, the zoo's also on 7. Re-measured on the current code (Adam's fused kernel rounds
+# differently), seeds 0-4, 10-14 and 209-216: 11 of 18 (docs/recurrent.md). With fewer than 8 envs, name a
 # batch_size that divides the rollout: algo.batch_size=128 with env.num_envs=4.
 model:
   recurrent: lstm

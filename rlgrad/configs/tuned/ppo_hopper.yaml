@@ -9,7 +9,8 @@
 # 1M steps. Where it differs from CleanRL: the value loss is SB3's (G - V_clipped)^2 at
 # value_coef 0.5, not CleanRL's 0.5 * max of the clipped and unclipped squares, and the
 # normalization statistics are updated once per rollout. Checked on seed 201 (3,516.7 at 1M), then
-# seeds 0-2: 2,766.4, 3,529.9, 3,607.8 (docs/algorithms/ppo.md).
+# seeds 0-2: 2,766.4, 3,529.9, 3,607.8; on the current code 3,273.1, 3,212.6, 3,567.4
+# (docs/algorithms/ppo.md).
 model:
   normalize_obs: true
   hidden: [64, 64]

@@ -70,6 +70,12 @@ def tanh_(y: Tensor) -> Tensor:
 FUNCTIONS = {nn.Tanh: torch.tanh, nn.ReLU: torch.relu, nn.LeakyReLU: F.leaky_relu, nn.ELU: F.elu, nn.GELU: F.gelu}
 
 
+def draw(dist, exploration: Tensor | None = None, generator: torch.Generator | None = None) -> Tensor:
+    """A training action from ``dist``: a sample, or with gSDE's held noise weights
+    (``exploration``) the mean moved by them. The one rule every acting path follows."""
+    return dist.sample(generator) if exploration is None else dist.perturb(exploration)
+
+
 def run_mlp(layers: nn.Sequential, x: Tensor) -> Tensor:
     """``layers(x)`` without nn.Module's per-call machinery (a few µs a layer, paid at every env
     step of the rollout): the same parameters, the same arithmetic."""
@@ -274,8 +280,7 @@ class PolicyNetwork(nn.Module):
         if self.critic_memory is not None:
             critic_state = self.critic_memory.step(self._critic_input(obs, observed), critic_state)
         dist = self.actor.forward(run_mlp(self.trunk, self.memory.output(actor_state)))
-        action = dist.mode() if deterministic else (
-            dist.sample(generator) if exploration is None else dist.perturb(exploration))
+        action = dist.mode() if deterministic else draw(dist, exploration, generator)
         return action, torch.cat([actor_state, critic_state], dim=-1)
 
     def evaluate_sequences(self, obs: Tensor, starts: Tensor, state: Tensor, acting_steps: int):
@@ -306,7 +311,7 @@ class PolicyNetwork(nn.Module):
         dist = self.actor.forward(run_mlp(self.trunk, self._observe(obs)))
         if deterministic:
             return dist.mode()
-        return dist.sample(generator) if exploration is None else dist.perturb(exploration)
+        return draw(dist, exploration, generator)
 
     def exploration_noise(self, num_envs: int, generator: torch.Generator | None = None) -> Tensor | None:
         """gSDE (``model.sde``): new noise weights for ``num_envs`` envs, to hold while they act;

@@ -34,7 +34,7 @@ from torch import Tensor
 from rlgrad.encoders import as_observation, stored_dtype
 from rlgrad.envs.actions import EnvActions
 from rlgrad.numpy_actor import NumpyActor
-from rlgrad.policies import PolicyNetwork
+from rlgrad.policies import PolicyNetwork, draw
 
 
 def life_lost(lives_before: np.ndarray | None, lives: np.ndarray | None, done: np.ndarray) -> np.ndarray:
@@ -228,7 +228,7 @@ class Collector:
                 elif record:
                     assert log_probs is not None and values is not None  # allocated with record
                     dist, value = self.policy(obs[t])  # the actor's draw as act's, and the critic's value
-                    actions[t] = dist.sample() if exploration is None else dist.perturb(exploration)
+                    actions[t] = draw(dist, exploration)
                     log_probs[t], values[t] = dist.log_prob(actions[t]), value
                 else:
                     actions[t] = self.policy.act(obs[t], exploration=exploration) if fast is None else fast.act(obs[t])

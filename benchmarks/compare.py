@@ -122,8 +122,10 @@ SETUPS = {
         "5,000 steps, mid-rollout.",
     )),
     # configs/tuned/ppo_cartpole_novel.yaml against sb3-contrib's RecurrentPPO, both from the zoo's ppo_lstm.yml.
-    # The preset deviates from the zoo's in its envs (16) and gamma (0.99); the overrides pin the zoo's.
-    "ppo_lstm": Setup(("algo=ppo", "env=cartpole_novel", "env.num_envs=8", "algo.gamma=0.98", "model.recurrent=lstm"),
+    # The preset deviates from the zoo's in its envs (16), gamma (0.99), reward normalization (on) and
+    # advantage standardization (off); the overrides pin the zoo's.
+    "ppo_lstm": Setup(("algo=ppo", "env=cartpole_novel", "env.num_envs=8", "algo.gamma=0.98", "model.recurrent=lstm",
+                       "algo.normalize_reward=false", "algo.normalize_advantages=true"),
                       100_000, 100_000, {
         "cartpole_novel": ([], "CartPoleNoVel-v1", 20_000),
     }, "rlgrad recurrent PPO (rl-zoo settings)", "sb3-contrib RecurrentPPO (rl-zoo settings)", "compare_ppo_lstm", (
@@ -131,8 +133,9 @@ SETUPS = {
         "entries 1 and 3 set to 0; 8 envs x 32 steps, one 256-row minibatch, 20 epochs, gamma 0.98, GAE 0.8, lr "
         "lin_0.001, clip_range lin_0.2, no entropy bonus, observations normalized) with an LSTM of 64 units for "
         "the actor and another for the critic, then a ReLU layer of 64 each, torch's default initialization. rlgrad: "
-        "algo=ppo env=cartpole_novel env.num_envs=8 algo.gamma=0.98 model.recurrent=lstm (its preset with the zoo's "
-        "envs, gamma and LSTM).",
+        "algo=ppo env=cartpole_novel env.num_envs=8 algo.gamma=0.98 model.recurrent=lstm algo.normalize_reward=false "
+        "algo.normalize_advantages=true (its preset with the zoo's envs, gamma, LSTM, raw rewards and standardized "
+        "advantages).",
     ), solve_env="CartPoleNoVel-v1"),
 }
 

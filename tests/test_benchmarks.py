@@ -101,6 +101,7 @@ def test_the_recurrent_ppo_sides_run_the_same_settings():
     assert (cfg.model.activation, cfg.model.init) == ("relu", "default") and not policy["ortho_init"]
     assert cfg.model.normalize_obs == zoo["normalize"]["norm_obs"]
     assert cfg.algo.normalize_reward == zoo["normalize"]["norm_reward"]
+    assert cfg.algo.normalize_advantages == kwargs.get("normalize_advantage", True)  # SB3's default
     base, masked = sb3_side.MASKED[setup.solve_env]
     assert cfg.env.id == base and cfg.env.wrappers == ["MaskVelocity"]
     assert VELOCITY_INDICES[base] == masked

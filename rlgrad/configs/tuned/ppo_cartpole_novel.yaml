@@ -17,8 +17,8 @@
 # Chosen on seeds 2, 12, 13 and 214 (4 of 4 >= 475, the previous settings 2 of 4). On the other 24
 # of seeds 0-4, 10-14, 209-216 and 400-409 it ends >= 475 on 23 (all 28: 27, the previous settings
 # 19), on fresh seeds 500-519, 600-611 and 700-719 on 47 of 52: 70 of the 76 seeds it was not
-# chosen on, so about 1 run in 12 misses (docs/recurrent.md). With fewer than 8 envs, name a batch_size that divides the rollout:
-# algo.batch_size=128 with env.num_envs=4.
+# chosen on, so about 1 run in 12 misses (docs/recurrent.md). With fewer than 8 envs, name a
+# batch_size that divides the rollout: algo.batch_size=128 with env.num_envs=4.
 model:
   recurrent: lstm
   recurrent_hidden: 64
